@@ -1,0 +1,37 @@
+# dtsim: `make datasets` (creates .venv if needed, then builds every system's paper preset into data/),
+# `make test`, `make bench`, `make lint`.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.dtsim-installed
+SEED   ?= 0
+WORKERS ?= 2
+
+.PHONY: venv datasets test bench lint clean
+
+venv: $(STAMP)
+
+# Exact versions come from constraints.txt (tested); pyproject.toml keeps ranges. torch==2.13.0 is the CPU build.
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+datasets: $(STAMP)
+	for system in $$($(PY) -m generators list --names); do \
+	  $(PY) -m generators generate $$system --preset paper --out data --workers $(WORKERS) --seed $(SEED) --resume \
+	  || exit $$?; \
+	done
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) -m benchmarks
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+clean:
+	rm -rf data results .pytest_cache

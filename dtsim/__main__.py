@@ -1,0 +1,75 @@
+"""Inspect and check dtsim datasets.
+
+Examples:
+    python -m dtsim validate data/staubli_tx60          # a dataset folder (manifest, checksums, every shard)
+    python -m dtsim validate data/staubli_tx60/shard_00000.h5
+    python -m dtsim info data/staubli_tx60
+
+``validate`` exits 0 when everything holds, 1 on the first problems found (each printed), 2 on a bad path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _info(path: Path) -> None:
+    from dtsim.shards import load_manifest, read_header, shard_paths
+
+    shards = shard_paths(path) if path.is_dir() else [path]
+    header = read_header(shards[0])
+    print(f"system      {header['system']}")
+    if path.is_dir():
+        manifest = load_manifest(path)
+        runs: dict[str, int] = {}
+        steps = 0
+        for s in manifest["shards"]:
+            for k, v in s["label_counts"]["runs"].items():
+                runs[k] = runs.get(k, 0) + v
+            steps += sum(s["label_counts"]["steps"].values())
+        print(f"runs        {manifest['n_runs']} in {len(manifest['shards'])} shards, {steps} steps, "
+              f"complete={manifest['complete']}")
+        print(f"root seed   {manifest['root_seed']}")
+        print(f"classes     {len(header['classes'])} ({min(runs.values())}-{max(runs.values())} runs each)")
+    print(f"dt          {header['dt']} s")
+    print(f"commit      {header['versions']['git_commit']} (dirty={header['versions']['git_dirty']})")
+    print("channels    " + ", ".join(f"{c['name']} [{c['unit']}]" for c in header["channels"]))
+    print("inputs      " + ", ".join(header["default_inputs"]))
+    print("config      " + json.dumps(header["config"], sort_keys=True))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit code."""
+    parser = argparse.ArgumentParser(prog="python -m dtsim", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in ("validate", "info"):
+        sub.add_parser(name).add_argument("path", type=Path, help="dataset folder or shard file")
+    args = parser.parse_args(argv)
+    from dtsim.errors import ValidationError
+    from dtsim.shards import validate_dataset, validate_shard
+
+    if not args.path.exists():
+        print(f"error: {args.path} does not exist", file=sys.stderr)
+        return 2
+    if args.command == "info":
+        try:
+            _info(args.path)
+        except (ValidationError, OSError, KeyError) as exc:
+            print(f"error: cannot read {args.path}: {exc}", file=sys.stderr)
+            return 1
+        return 0
+    problems = validate_dataset(args.path) if args.path.is_dir() else validate_shard(args.path)
+    for p in problems:
+        print(f"invalid: {p}", file=sys.stderr)
+    if problems:
+        return 1
+    print(f"{args.path}: valid")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

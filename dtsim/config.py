@@ -1,0 +1,121 @@
+"""Helpers for frozen, validated configuration dataclasses.
+
+Configs are nested frozen dataclasses whose ``__post_init__`` validates every field (``ValueError`` naming the
+field, the value and the allowed range). They round-trip through JSON-compatible dicts, and single fields can be
+overridden from the command line with dotted paths, e.g. ``--set trajectory.side_min_m=0.04``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from typing import Any
+
+
+def check_range(name: str, value: float, low: float | None = None, high: float | None = None) -> None:
+    """Raise ``ValueError`` unless ``low <= value <= high`` (either bound may be None)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}={value!r} must be a number")
+    if (low is not None and value < low) or (high is not None and value > high):
+        lo = "-inf" if low is None else f"{low:g}"
+        hi = "inf" if high is None else f"{high:g}"
+        raise ValueError(f"{name}={value!r} is out of range [{lo}, {hi}]")
+
+
+def check_interval(name: str, pair: tuple[float, float], low: float | None = None, high: float | None = None) -> None:
+    """Validate a ``(min, max)`` pair: both inside ``[low, high]`` and ``min <= max``."""
+    if len(pair) != 2:
+        raise ValueError(f"{name}={pair!r} must be a (min, max) pair")
+    check_range(f"{name}[0]", pair[0], low, high)
+    check_range(f"{name}[1]", pair[1], low, high)
+    if pair[0] > pair[1]:
+        raise ValueError(f"{name}={pair!r}: min must not exceed max")
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """Convert a (nested) config dataclass to a JSON-compatible dict (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def to_json(config: Any) -> str:
+    """The config as canonical JSON (sorted keys), as stored in shards and checkpoints."""
+    return json.dumps(to_dict(config), sort_keys=True)
+
+
+def _coerce(tp: Any, value: Any, name: str) -> Any:
+    """Convert a JSON value (or a CLI string) to the annotated field type ``tp``."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ValueError(f"{name} must be a mapping, got {value!r}")
+        return from_dict(tp, value, prefix=f"{name}.")
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if isinstance(value, str):
+            value = json.loads(value) if value.strip().startswith("[") else [v for v in value.split(",") if v]
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{name}={value!r} must be a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, name) for v in value)
+        if len(args) != len(value):
+            raise ValueError(f"{name}={value!r} must have {len(args)} elements")
+        return tuple(_coerce(a, v, name) for a, v in zip(args, value, strict=True))
+    if tp is bool:
+        if isinstance(value, str):
+            if value.lower() in ("1", "true", "yes", "on"):
+                return True
+            if value.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(f"{name}={value!r} must be true or false")
+        return bool(value)
+    if tp is int:
+        try:
+            as_float = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}={value!r} must be an integer") from None
+        if as_float != int(as_float):
+            raise ValueError(f"{name}={value!r} must be an integer")
+        return int(as_float)
+    if tp is float:
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}={value!r} must be a number") from None
+    if tp is str:
+        return str(value)
+    raise TypeError(f"unsupported config field type {tp!r} for {name}")
+
+
+def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    """Build a config dataclass from a dict, rejecting unknown keys; validation runs in ``__post_init__``."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"unknown config field {prefix}{unknown[0]} (known: {', '.join(sorted(names))})")
+    kwargs = {k: _coerce(hints[k], v, prefix + k) for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def with_overrides(config: Any, assignments: list[str]) -> Any:
+    """Apply ``path=value`` overrides (dotted paths into nested configs) and re-validate.
+
+    Raises:
+        ValueError: unknown field, badly formed assignment, or a value that fails validation.
+    """
+    data = to_dict(config)
+    for item in assignments:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r} must look like field=value")
+        path, raw = item.split("=", 1)
+        keys = path.strip().split(".")
+        node: dict[str, Any] = data
+        for key in keys[:-1]:
+            if not isinstance(node.get(key), dict):
+                raise ValueError(f"unknown config field {path!r}")
+            node = node[key]
+        if keys[-1] not in node:
+            raise ValueError(f"unknown config field {path!r}")
+        node[keys[-1]] = raw
+    return from_dict(type(config), data)

@@ -1,0 +1,224 @@
+"""Generate a dataset: plan the shards, fan the runs out over workers, write shards and the manifest.
+
+The parent plans (run indices and splits per shard) and hands workers only small picklable items: the system's
+module path, its config as a dict, the root seed and the shard's run indices. Each worker builds its own MuJoCo
+model, simulates its runs and writes its own shard; the parent shows one progress bar, keeps ``manifest.json``
+up to date after every shard (so ``--resume`` knows what is finished) and validates the dataset at the end.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from joblib import Parallel, delayed
+from tqdm import tqdm
+
+from dtsim import config as cfg
+from dtsim import seeding, versions
+from dtsim.errors import UsageError, ValidationError
+from dtsim.shards import MANIFEST, ShardHeader, fsync_replace, sha256_file, validate_dataset, write_shard
+
+MANIFEST_SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ShardTask:
+    """The work of one shard: small and picklable."""
+
+    module: str
+    config: dict[str, Any]
+    root_seed: int
+    shard_index: int
+    n_shards: int
+    run_indices: tuple[int, ...]
+    splits: tuple[str, ...]
+    out_dir: str
+
+
+def assign_splits(class_of: list[int], fractions: tuple[float, float, float], root_seed: int) -> list[str]:
+    """Stratified run-level split: within each class, a seeded permutation cut at the given fractions.
+
+    Args:
+        class_of: class id of each run, by run index.
+        fractions: (train, valid, test), summing to 1.
+        root_seed: dataset root seed (the split stream is separate from every run's stream).
+
+    Returns:
+        The split name of each run, by run index.
+    """
+    rng = seeding.split_rng(root_seed)
+    labels = np.asarray(class_of)
+    out = np.empty(labels.size, dtype=object)
+    for class_id in np.unique(labels):
+        members = rng.permutation(np.flatnonzero(labels == class_id))
+        n_train = int(round(fractions[0] * members.size))
+        n_valid = int(round(fractions[1] * members.size))
+        out[members[:n_train]] = "train"
+        out[members[n_train:n_train + n_valid]] = "valid"
+        out[members[n_train + n_valid:]] = "test"
+    return out.tolist()
+
+
+def plan(module: str, config: Any, root_seed: int, out_dir: Path) -> list[ShardTask]:
+    """Split the dataset's runs into shard tasks (independent of the number of workers)."""
+    system = importlib.import_module(module)
+    generator = system.Generator(config)
+    n_runs = generator.n_runs
+    splits = assign_splits([generator.class_of(i) for i in range(n_runs)], config.split_fractions, root_seed)
+    per_shard = config.runs_per_shard
+    n_shards = (n_runs + per_shard - 1) // per_shard
+    config_dict = cfg.to_dict(config)
+    return [
+        ShardTask(module, config_dict, root_seed, k, n_shards,
+                  tuple(range(k * per_shard, min(n_runs, (k + 1) * per_shard))),
+                  tuple(splits[k * per_shard:(k + 1) * per_shard]), str(out_dir))
+        for k in range(n_shards)
+    ]
+
+
+def shard_file(shard_index: int) -> str:
+    """File name of shard ``shard_index``."""
+    return f"shard_{shard_index:05d}.h5"
+
+
+def make_shard(task: ShardTask) -> dict[str, Any]:
+    """Worker: simulate the runs of one shard, write it atomically, return its manifest entry."""
+    system = importlib.import_module(task.module)
+    config = cfg.from_dict(system.Config, task.config)
+    generator = system.Generator(config)
+    runs = [generator.run(i, seeding.run_rng(task.root_seed, i)) for i in task.run_indices]
+    header = ShardHeader(
+        system=system.SYSTEM, config_json=cfg.to_json(config), root_seed=task.root_seed, n_shards=task.n_shards,
+        dt=generator.dt, channels=tuple(generator.channels), classes=tuple(generator.classes),
+        default_inputs=tuple(generator.default_inputs), mjcf_xml=generator.model_xml(), versions=versions.collect(),
+    )
+    path = Path(task.out_dir) / shard_file(task.shard_index)
+    write_shard(path, header, task.shard_index, runs, dict(zip(task.run_indices, task.splits, strict=True)))
+    run_counts: dict[str, int] = {}
+    step_counts: dict[str, int] = {}
+    for run in runs:
+        run_counts[str(run.class_id)] = run_counts.get(str(run.class_id), 0) + 1
+        ids, counts = np.unique(run.step_class, return_counts=True)
+        for i, c in zip(ids.tolist(), counts.tolist(), strict=True):
+            step_counts[str(i)] = step_counts.get(str(i), 0) + c
+    return {
+        "shard_index": task.shard_index, "file": path.name, "sha256": sha256_file(path), "n_runs": len(runs),
+        "first_run": task.run_indices[0], "last_run": task.run_indices[-1],
+        "label_counts": {"runs": run_counts, "steps": step_counts},
+    }
+
+
+def _write_manifest(out_dir: Path, base: dict[str, Any], entries: dict[int, dict], complete: bool) -> None:
+    body = {**base, "complete": complete, "shards": [entries[k] for k in sorted(entries)]}
+    partial = out_dir / (MANIFEST + ".partial")
+    partial.write_text(json.dumps(body, indent=1, sort_keys=True) + "\n")
+    fsync_replace(partial, out_dir / MANIFEST)
+
+
+def check_writable(out_dir: Path) -> None:
+    """Raise UsageError unless ``out_dir`` exists as a writable directory or can be created; creates nothing."""
+    probe = out_dir
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"output path {out_dir} is not writable ({probe} is not a writable directory)")
+
+
+def _existing_entries(out_dir: Path, base: dict[str, Any], resume: bool, overwrite: bool) -> dict[int, dict]:
+    """Decide what to do with a dataset already at ``out_dir``; return the shard entries kept for a resume."""
+    has_content = out_dir.exists() and any(out_dir.iterdir())
+    if not has_content:
+        return {}
+    if overwrite:
+        for child in out_dir.iterdir():
+            if child.name == MANIFEST or child.name.startswith("shard_"):
+                child.unlink() if child.is_file() else shutil.rmtree(child)
+        return {}
+    if not resume:
+        raise UsageError(f"{out_dir} already holds a dataset; pass --resume to finish it or --overwrite to replace it")
+    try:
+        old = json.loads((out_dir / MANIFEST).read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+    for key in ("system", "config", "root_seed"):
+        if old.get(key) != base[key]:
+            raise UsageError(f"cannot resume {out_dir}: its {key} differs from this request (use --overwrite)")
+    kept = {}
+    for entry in old.get("shards", []):
+        path = out_dir / entry["file"]
+        if path.exists() and sha256_file(path) == entry["sha256"]:
+            kept[int(entry["shard_index"])] = entry
+    return kept
+
+
+def generate(
+    table: dict[str, str], system_name: str, config: Any, out_root: Path, *, root_seed: int | None = None,
+    workers: int = 2, resume: bool = False, overwrite: bool = False, progress: bool = True,
+    backend: str | None = None,
+) -> Path:
+    """Generate the dataset of ``system_name`` with ``config`` into ``out_root/<dataset name>``.
+
+    Args:
+        table: the system registry (name -> module path).
+        system_name: registered system.
+        config: validated config of that system.
+        out_root: parent folder; the dataset goes to ``out_root / config.dataset_name``.
+        root_seed: dataset seed; None draws one (or reuses the stored one on resume).
+        workers: parallel worker processes (joblib/loky).
+        resume: keep finished shards whose checksum matches and make the rest.
+        overwrite: delete an existing dataset at the target first.
+        progress: show a tqdm bar.
+        backend: joblib backend name (None: loky, or the one in an enclosing ``parallel_config``).
+
+    Returns:
+        The dataset folder.
+    """
+    if system_name not in table:
+        raise UsageError(f"unknown system {system_name!r} (known: {', '.join(sorted(table))})")
+    if workers < 1:
+        raise UsageError(f"--workers={workers} must be at least 1")
+    out_dir = Path(out_root) / config.dataset_name
+    check_writable(out_dir)
+    if root_seed is None and resume and (out_dir / MANIFEST).exists():
+        root_seed = int(json.loads((out_dir / MANIFEST).read_text())["root_seed"])
+    if root_seed is None:
+        root_seed = seeding.draw_root_seed()
+        print(f"root seed: {root_seed}")
+    if root_seed < 0:
+        raise UsageError(f"--seed={root_seed} must be non-negative")
+    module = table[system_name]
+    tasks = plan(module, config, root_seed, out_dir)
+    base = {
+        "schema": "dtsim.manifest", "schema_version": MANIFEST_SCHEMA_VERSION, "system": system_name,
+        "dataset": config.dataset_name, "config": cfg.to_dict(config), "root_seed": root_seed,
+        "n_runs": sum(len(t.run_indices) for t in tasks), "n_shards": len(tasks), "versions": versions.collect(),
+    }
+    entries = _existing_entries(out_dir, base, resume, overwrite)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for stale in out_dir.glob("*.partial"):
+        stale.unlink()
+    todo = [t for t in tasks if t.shard_index not in entries]
+    _write_manifest(out_dir, base, entries, complete=False)
+    bar = tqdm(total=base["n_runs"], initial=sum(e["n_runs"] for e in entries.values()), unit="run",
+               desc=config.dataset_name, disable=not progress)
+    with bar:
+        parallel = Parallel(n_jobs=min(workers, max(1, len(todo))), backend=backend,
+                            return_as="generator_unordered")
+        for entry in parallel(delayed(make_shard)(t) for t in todo):
+            entries[entry["shard_index"]] = entry
+            _write_manifest(out_dir, base, entries, complete=False)
+            bar.update(entry["n_runs"])
+    _write_manifest(out_dir, base, entries, complete=True)
+    problems = validate_dataset(out_dir)
+    if problems:
+        raise ValidationError(f"generated dataset failed validation: {problems[0]} ({len(problems)} problems)")
+    return out_dir

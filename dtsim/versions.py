@@ -1,0 +1,40 @@
+"""Software versions and the git commit, recorded in every shard, manifest and checkpoint."""
+
+from __future__ import annotations
+
+import functools
+import platform
+import subprocess
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+import dtsim
+
+_REPO = Path(__file__).resolve().parent.parent
+
+
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(["git", "-C", str(_REPO), *args], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+@functools.lru_cache(maxsize=1)
+def collect() -> dict[str, object]:
+    """Versions of dtsim, mujoco, numpy, h5py and Python, the git commit and whether the tree was dirty."""
+    import mujoco  # imported here so that training (which never imports mujoco) can still use shards
+
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {
+        "dtsim": dtsim.__version__,
+        "git_commit": _git("rev-parse", "HEAD") or "unknown",
+        "git_dirty": bool(status) if status is not None else None,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "h5py": h5py.__version__,
+        "python": platform.python_version(),
+    }

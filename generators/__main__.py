@@ -1,0 +1,79 @@
+"""Generate datasets of the registered systems.
+
+Examples:
+    python -m generators list
+    python -m generators generate staubli_tx60 --preset paper --out data/ --workers 2 --seed 0
+    python -m generators generate staubli_tx60 --preset tiny --out /tmp/d --set runs_per_class=3 --overwrite
+    python -m generators generate staubli_tx60 --preset paper --out data/ --resume
+
+Bad input (unknown system or preset, out-of-range value, unwritable output) prints one line and exits with code 2,
+writing nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from generators import REGISTRY
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m generators", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    lister = sub.add_parser("list", help="list the registered systems and their presets")
+    lister.add_argument("--names", action="store_true", help="print the system names only, one a line")
+    gen = sub.add_parser("generate", help="generate a dataset")
+    gen.add_argument("system", help="registered system name (see 'list')")
+    gen.add_argument("--preset", default="paper", help="config preset (default: paper)")
+    gen.add_argument("--out", type=Path, default=Path("data"), help="parent folder (default: data/)")
+    gen.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    gen.add_argument("--seed", type=int, default=None, help="root seed (default: drawn, printed and stored)")
+    gen.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                     help="override one config field, e.g. --set runs_per_class=10 (repeatable)")
+    gen.add_argument("--resume", action="store_true", help="keep finished shards, make the rest")
+    gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    gen.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit code."""
+    from dtsim import config as cfg
+    from dtsim.errors import UsageError, ValidationError
+    from dtsim.registry import load_system, preset
+
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "list":
+            if args.names:
+                print("\n".join(sorted(REGISTRY)))
+                return 0
+            for name in sorted(REGISTRY):
+                module = load_system(REGISTRY, name)
+                print(f"{name}: presets {', '.join(sorted(module.PRESETS))} -- {module.__doc__.splitlines()[0]}")
+            return 0
+        from dtsim.dataset import generate
+
+        if args.resume and args.overwrite:
+            raise UsageError("--resume and --overwrite exclude each other")
+        module = load_system(REGISTRY, args.system)
+        config = cfg.with_overrides(preset(module, args.preset), args.overrides)
+        started = time.perf_counter()
+        out = generate(REGISTRY, args.system, config, args.out, root_seed=args.seed, workers=args.workers,
+                       resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
+        print(f"wrote {out} in {time.perf_counter() - started:.1f} s (validated)")
+        return 0
+    except (UsageError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ValidationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
