@@ -23,6 +23,7 @@ from tqdm import tqdm
 from dtsim import config as cfg
 from dtsim import seeding, versions
 from dtsim.errors import UsageError, ValidationError
+from dtsim.run import SPLITS
 from dtsim.shards import MANIFEST, ShardHeader, fsync_replace, sha256_file, validate_dataset, write_shard
 
 MANIFEST_SCHEMA_VERSION = 1
@@ -43,7 +44,11 @@ class ShardTask:
 
 
 def assign_splits(class_of: list[int], fractions: tuple[float, float, float], root_seed: int) -> list[str]:
-    """Stratified run-level split: within each class, a seeded permutation cut at the given fractions.
+    """Stratified run-level split that stays usable for tiny datasets.
+
+    Every run gets the key (rank within its class + 0.5) / class size from a seeded permutation of its class;
+    sorting all runs by key and cutting the sequence at the global fractions gives each class the fractions up to
+    one run, and keeps every split non-empty whenever there are at least as many runs as splits.
 
     Args:
         class_of: class id of each run, by run index.
@@ -55,14 +60,15 @@ def assign_splits(class_of: list[int], fractions: tuple[float, float, float], ro
     """
     rng = seeding.split_rng(root_seed)
     labels = np.asarray(class_of)
-    out = np.empty(labels.size, dtype=object)
+    key = np.empty(labels.size)
     for class_id in np.unique(labels):
         members = rng.permutation(np.flatnonzero(labels == class_id))
-        n_train = int(round(fractions[0] * members.size))
-        n_valid = int(round(fractions[1] * members.size))
-        out[members[:n_train]] = "train"
-        out[members[n_train:n_train + n_valid]] = "valid"
-        out[members[n_train + n_valid:]] = "test"
+        key[members] = (np.arange(members.size) + 0.5) / members.size
+    order = np.lexsort((rng.random(labels.size), key))
+    bounds = np.round(np.cumsum(fractions)[:2] * labels.size).astype(int)
+    out = np.empty(labels.size, dtype=object)
+    for name, part in zip(SPLITS, np.split(order, bounds), strict=True):
+        out[part] = name
     return out.tolist()
 
 

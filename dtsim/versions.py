@@ -24,15 +24,21 @@ def _git(*args: str) -> str | None:
 
 
 @functools.lru_cache(maxsize=1)
+def git_state() -> dict[str, object]:
+    """The git commit of the dtsim checkout and whether its tracked files were modified (None when unknown)."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    dirty = bool(status) if status is not None else None
+    return {"git_commit": _git("rev-parse", "HEAD") or "unknown", "git_dirty": dirty}
+
+
+@functools.lru_cache(maxsize=1)
 def collect() -> dict[str, object]:
     """Versions of dtsim, mujoco, numpy, h5py and Python, the git commit and whether the tree was dirty."""
-    import mujoco  # imported here so that training (which never imports mujoco) can still use shards
+    import mujoco  # imported here so that training (which never imports mujoco) can use the rest of dtsim
 
-    status = _git("status", "--porcelain", "--untracked-files=no")
     return {
         "dtsim": dtsim.__version__,
-        "git_commit": _git("rev-parse", "HEAD") or "unknown",
-        "git_dirty": bool(status) if status is not None else None,
+        **git_state(),
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
         "h5py": h5py.__version__,

@@ -1,0 +1,354 @@
+"""GRU (and LSTM baseline) fault classifier of the Staubli TX60 study (tx60_gru.txt, Table 1 and section 4).
+
+Pipeline, as in the paper: windows of 10 consecutive steps of the joint angles and end-effector position, kept
+only when at least 80 % of their steps share one class (that class is the label); StandardScaler fitted on the
+training windows only; GRU(64, sequences) -> GRU(32) -> Dense(64, ReLU) -> Dense(49, softmax); Adam, cross-entropy,
+batch 32, up to 100 epochs, early stopping after 10 epochs without validation-loss improvement, best weights
+restored. ``--model lstm`` is the paper's LSTM baseline (same sizes, LSTM cells).
+
+Split protocols (``--split``):
+    run     every window of a run on one side, from the runs' train/valid/test masks in the shards (default: the
+            honest protocol, test runs are unseen trajectories).
+    window  windows drawn independently: stratified 80/20, then 20 % of training held out for validation (what
+            the paper describes). Overlapping windows of one run then sit on both sides.
+    both    run both and write a comparison; the gap measures how much overlapping windows inflate the score.
+
+Examples:
+    python -m training.gru_classifier                       # GRU, run split, data/staubli_tx60
+    python -m training.gru_classifier --model lstm --split both
+    python -m training.gru_classifier --data /tmp/d/staubli_tx60 --max-epochs 2 --out /tmp/results
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from sklearn.metrics import accuracy_score, classification_report, confusion_matrix, precision_recall_fscore_support
+from sklearn.model_selection import train_test_split
+from sklearn.preprocessing import StandardScaler
+from torch import nn
+from tqdm import tqdm
+
+from dtsim import versions
+from dtsim.shards import iter_dataset, load_manifest, read_header, shard_paths
+from training.plots import confusion_matrix_png, training_curves_png
+
+#: The paper's figures (Table 2 and section 5.4) for the report; the paper used stratified window splitting.
+PAPER = {"gru": {"accuracy": 0.8735, "macro_f1": 0.8685}, "lstm": {"accuracy": 0.9051, "macro_f1": None}}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Training configuration (defaults: the paper's hyper-parameters)."""
+
+    data: str = "data/staubli_tx60"
+    out: str = "results/gru_classifier"
+    model: str = "gru"
+    split: str = "run"
+    window: int = 10
+    purity: float = 0.8
+    batch_size: int = 32
+    max_epochs: int = 100
+    patience: int = 10
+    learning_rate: float = 1e-3  # Keras Adam default (the paper gives none)
+    seed: int = 0
+    threads: int = 1  # one thread is faster than two for these small recurrent layers (measured)
+    inputs: str = "default"
+
+    def __post_init__(self) -> None:
+        """Validate the fields."""
+        if self.model not in ("gru", "lstm"):
+            raise ValueError(f"model={self.model!r} must be gru or lstm")
+        if self.split not in ("run", "window", "both"):
+            raise ValueError(f"split={self.split!r} must be run, window or both")
+        if self.inputs not in ("default", "all"):
+            raise ValueError(f"inputs={self.inputs!r} must be default or all")
+        for name, low in (("window", 2), ("batch_size", 1), ("max_epochs", 1), ("patience", 1), ("threads", 1)):
+            if getattr(self, name) < low:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be at least {low}")
+        if not 0.5 <= self.purity <= 1.0:
+            raise ValueError(f"purity={self.purity!r} is out of range [0.5, 1]")
+
+
+# ------------------------------------------------------------------------------------------------ data
+
+
+@dataclass
+class Windows:
+    """Labelled windows: x (n, window, n_features) float32, y (n,) int64, run (n,) run index, split (n,) str."""
+
+    x: np.ndarray
+    y: np.ndarray
+    run: np.ndarray
+    split: np.ndarray
+
+
+def make_windows(channels: np.ndarray, step_class: np.ndarray, window: int, purity: float) -> tuple:
+    """Sliding windows (stride 1) whose majority class covers at least ``purity`` of the steps.
+
+    Args:
+        channels: (n_steps, n_features) one run's inputs.
+        step_class: (n_steps,) class per step.
+        window: steps per window.
+        purity: least fraction of steps sharing the label.
+
+    Returns:
+        (x (n, window, n_features), y (n,)) of the windows kept.
+    """
+    if channels.shape[0] < window:
+        return np.empty((0, window, channels.shape[1]), np.float32), np.empty(0, np.int64)
+    xs = np.lib.stride_tricks.sliding_window_view(channels, window, axis=0).transpose(0, 2, 1)
+    ys = np.lib.stride_tricks.sliding_window_view(step_class.astype(np.int64), window)
+    # Runs carry at most two classes (nominal, then the fault); test both the first and the last step's class.
+    first, last = ys[:, 0], ys[:, -1]
+    share_last = (ys == last[:, None]).mean(axis=1)
+    share_first = (ys == first[:, None]).mean(axis=1)
+    label = np.where(share_last >= share_first, last, first)
+    keep = np.maximum(share_last, share_first) >= purity - 1e-9
+    return np.ascontiguousarray(xs[keep], dtype=np.float32), label[keep]
+
+
+def load_windows(cfg: Config) -> tuple[Windows, dict]:
+    """Read the dataset and cut it into labelled windows; returns the windows and the dataset header."""
+    data = Path(cfg.data)
+    header = read_header(shard_paths(data)[0])
+    names = header["channel_names"]
+    inputs = header["default_inputs"] if cfg.inputs == "default" else names
+    columns = [names.index(n) for n in inputs]
+    xs, ys, runs, splits = [], [], [], []
+    for record in iter_dataset(data):
+        x, y = make_windows(record.channels[:, columns], record.step_class, cfg.window, cfg.purity)
+        xs.append(x)
+        ys.append(y)
+        runs.append(np.full(y.size, record.run_index))
+        splits.append(np.full(y.size, record.split))
+    header["inputs"] = inputs
+    return Windows(np.concatenate(xs), np.concatenate(ys), np.concatenate(runs), np.concatenate(splits)), header
+
+
+def split_windows(w: Windows, protocol: str, seed: int) -> dict[str, np.ndarray]:
+    """Indices of the train / valid / test windows under the ``run`` or ``window`` protocol."""
+    if protocol == "run":
+        return {s: np.flatnonzero(w.split == s) for s in ("train", "valid", "test")}
+    every = np.arange(w.y.size)
+    train, test = train_test_split(every, test_size=0.2, stratify=w.y, random_state=seed)
+    train, valid = train_test_split(train, test_size=0.2, stratify=w.y[train], random_state=seed + 1)
+    return {"train": np.sort(train), "valid": np.sort(valid), "test": np.sort(test)}
+
+
+# ----------------------------------------------------------------------------------------------- model
+
+
+class RecurrentClassifier(nn.Module):
+    """Two recurrent layers, a ReLU dense layer and a linear output (softmax lives in the loss).
+
+    Input (batch, window, n_features) -> logits (batch, n_classes).
+    """
+
+    def __init__(self, n_features: int, n_classes: int, cell: str = "gru", hidden: tuple[int, int] = (64, 32),
+                 dense: int = 64):
+        super().__init__()
+        rnn = {"gru": nn.GRU, "lstm": nn.LSTM}[cell]
+        self.rnn1 = rnn(n_features, hidden[0], batch_first=True)
+        self.rnn2 = rnn(hidden[0], hidden[1], batch_first=True)
+        self.head = nn.Sequential(nn.Linear(hidden[1], dense), nn.ReLU(), nn.Linear(dense, n_classes))
+        self._keras_init()
+
+    def _keras_init(self) -> None:
+        """Initialise as Keras does (the paper's framework).
+
+        Glorot-uniform kernels, orthogonal recurrent kernels, zero biases (LSTM forget-gate bias 1).
+        """
+        for rnn in (self.rnn1, self.rnn2):
+            n_gates = 4 if isinstance(rnn, nn.LSTM) else 3
+            for name, p in rnn.named_parameters():
+                if name.startswith("weight_ih"):
+                    for chunk in p.data.chunk(n_gates):
+                        nn.init.xavier_uniform_(chunk)
+                elif name.startswith("weight_hh"):
+                    for chunk in p.data.chunk(n_gates):
+                        nn.init.orthogonal_(chunk)
+                else:
+                    nn.init.zeros_(p)
+                    if n_gates == 4 and name.startswith("bias_ih"):
+                        p.data[rnn.hidden_size:2 * rnn.hidden_size] = 1.0
+        for layer in self.head:
+            if isinstance(layer, nn.Linear):
+                nn.init.xavier_uniform_(layer.weight)
+                nn.init.zeros_(layer.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits of the classes for a batch of windows."""
+        y, _ = self.rnn1(x)
+        y, _ = self.rnn2(y)
+        return self.head(y[:, -1])
+
+
+def _evaluate(model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch: int = 4096) -> tuple[float, np.ndarray]:
+    """Mean cross-entropy and predicted classes over a whole set."""
+    model.eval()
+    losses, predictions = [], []
+    with torch.no_grad():
+        for start in range(0, x.shape[0], batch):
+            logits = model(x[start:start + batch])
+            losses.append(nn.functional.cross_entropy(logits, y[start:start + batch], reduction="sum").item())
+            predictions.append(logits.argmax(dim=1).numpy())
+    return sum(losses) / max(1, x.shape[0]), np.concatenate(predictions) if predictions else np.empty(0, int)
+
+
+def train_model(cfg: Config, sets: dict[str, tuple[torch.Tensor, torch.Tensor]], n_classes: int,
+                progress: bool = True) -> tuple[nn.Module, dict[str, list[float]], int]:
+    """Train with early stopping on the validation loss; returns (best model, history, best epoch)."""
+    torch.manual_seed(cfg.seed)
+    x_train, y_train = sets["train"]
+    model = RecurrentClassifier(x_train.shape[2], n_classes, cfg.model)
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    shuffle = torch.Generator().manual_seed(cfg.seed)
+    history: dict[str, list[float]] = {k: [] for k in ("train_loss", "train_accuracy", "valid_loss",
+                                                       "valid_accuracy", "seconds")}
+    best_loss, best_epoch, best_state = float("inf"), 0, None
+    n = x_train.shape[0]
+    for epoch in range(1, cfg.max_epochs + 1):
+        started = time.perf_counter()
+        model.train()
+        order = torch.randperm(n, generator=shuffle)
+        total, correct = 0.0, 0
+        bar = tqdm(range(0, n, cfg.batch_size), desc=f"{cfg.model} epoch {epoch}", unit="batch", leave=False,
+                   disable=not progress, mininterval=1.0)
+        for start in bar:
+            idx = order[start:start + cfg.batch_size]
+            logits = model(x_train[idx])
+            loss = nn.functional.cross_entropy(logits, y_train[idx])
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * idx.numel()
+            correct += int((logits.argmax(dim=1) == y_train[idx]).sum())
+        valid_loss, valid_pred = _evaluate(model, *sets["valid"])
+        history["train_loss"].append(total / n)
+        history["train_accuracy"].append(correct / n)
+        history["valid_loss"].append(valid_loss)
+        history["valid_accuracy"].append(float((valid_pred == sets["valid"][1].numpy()).mean()))
+        history["seconds"].append(time.perf_counter() - started)
+        if progress:
+            print(f"{cfg.model} epoch {epoch}: train loss {total / n:.4f} acc {correct / n:.4f}, valid loss "
+                  f"{valid_loss:.4f} acc {history['valid_accuracy'][-1]:.4f} ({history['seconds'][-1]:.0f} s)",
+                  file=sys.stderr)
+        if valid_loss < best_loss:
+            best_loss, best_epoch = valid_loss, epoch
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        elif epoch - best_epoch >= cfg.patience:
+            break
+    model.load_state_dict(best_state)
+    return model, history, best_epoch
+
+
+# ------------------------------------------------------------------------------------------------ study
+
+
+def run_study(cfg: Config, windows: Windows, header: dict, progress: bool = True) -> dict:
+    """Train and evaluate one model under one split protocol; write metrics, figures and checkpoint."""
+    out = Path(cfg.out) / f"{cfg.model}-{cfg.split}-split"
+    out.mkdir(parents=True, exist_ok=True)
+    index = split_windows(windows, cfg.split, cfg.seed)
+    n_features = windows.x.shape[2]
+    scaler = StandardScaler().fit(windows.x[index["train"]].reshape(-1, n_features))
+
+    def tensors(ids: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        x = scaler.transform(windows.x[ids].reshape(-1, n_features)).reshape(-1, cfg.window, n_features)
+        return torch.from_numpy(x.astype(np.float32)), torch.from_numpy(windows.y[ids])
+
+    sets = {name: tensors(ids) for name, ids in index.items()}
+    classes = header["classes"]
+    n_classes = len(classes)
+    started = time.perf_counter()
+    model, history, best_epoch = train_model(cfg, sets, n_classes, progress)
+    train_seconds = time.perf_counter() - started
+    _, predicted = _evaluate(model, *sets["test"])
+    truth = sets["test"][1].numpy()
+    labels = list(range(n_classes))
+    names = [c["name"] for c in classes]
+    metrics: dict = {"accuracy": float(accuracy_score(truth, predicted))}
+    for average in ("macro", "weighted"):
+        p, r, f, _ = precision_recall_fscore_support(truth, predicted, labels=labels, average=average,
+                                                     zero_division=0)
+        metrics.update({f"{average}_precision": float(p), f"{average}_recall": float(r), f"{average}_f1": float(f)})
+    report = classification_report(truth, predicted, labels=labels, target_names=names, output_dict=True,
+                                   zero_division=0)
+    matrix = confusion_matrix(truth, predicted, labels=labels)
+    manifest = load_manifest(Path(cfg.data))
+    result = {
+        "model": cfg.model, "split": cfg.split, "metrics": metrics, "paper": PAPER[cfg.model],
+        "per_class": {k: v for k, v in report.items() if k in names},
+        "windows": {k: int(v.size) for k, v in index.items()},
+        "runs": {k: int(np.unique(windows.run[v]).size) for k, v in index.items()},
+        "epochs_run": len(history["train_loss"]), "best_epoch": best_epoch, "train_seconds": train_seconds,
+        "history": history, "config": asdict(cfg), "inputs": header["inputs"],
+        "dataset": {"path": cfg.data, "root_seed": manifest["root_seed"], "n_runs": manifest["n_runs"],
+                    "config": manifest["config"]},
+        "versions": {"torch": torch.__version__, **versions.git_state()},
+    }
+    (out / "metrics.json").write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    title = (f"{cfg.model.upper()}, {cfg.split} split: accuracy {metrics['accuracy']:.3f}, "
+             f"macro-F1 {metrics['macro_f1']:.3f}")
+    confusion_matrix_png(matrix, names, out / "confusion_matrix.png", title)
+    training_curves_png(history, out / "training_curves.png", title, metrics["accuracy"])
+    torch.save({
+        "model_state": model.state_dict(), "model": {"n_features": n_features, "n_classes": n_classes,
+                                                     "cell": cfg.model},
+        "config": asdict(cfg), "inputs": header["inputs"], "classes": classes,
+        "scaler_mean": scaler.mean_, "scaler_scale": scaler.scale_,
+        "dataset_sha256": {s["file"]: s["sha256"] for s in manifest["shards"]},
+        "dataset_config": manifest["config"], "versions": result["versions"],
+    }, out / "checkpoint.pt")
+    print(f"{cfg.model} ({cfg.split} split): accuracy {metrics['accuracy']:.4f}, macro-F1 {metrics['macro_f1']:.4f} "
+          f"(paper {cfg.model.upper()}: accuracy {PAPER[cfg.model]['accuracy']:.4f}) -> {out}")
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit code."""
+    parser = argparse.ArgumentParser(prog="python -m training.gru_classifier", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    defaults = Config()
+    parser.add_argument("--data", default=defaults.data, help="dataset folder (default: %(default)s)")
+    parser.add_argument("--out", default=defaults.out, help="results folder (default: %(default)s)")
+    parser.add_argument("--model", default=defaults.model, choices=("gru", "lstm"))
+    parser.add_argument("--split", default=defaults.split, choices=("run", "window", "both"))
+    parser.add_argument("--max-epochs", type=int, default=defaults.max_epochs)
+    parser.add_argument("--patience", type=int, default=defaults.patience)
+    parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--threads", type=int, default=defaults.threads, help="torch CPU threads")
+    parser.add_argument("--inputs", default=defaults.inputs, choices=("default", "all"),
+                        help="default: the paper's inputs (joint angles, end-effector position); all: every channel")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        cfg = Config(data=args.data, out=args.out, model=args.model, split=args.split, max_epochs=args.max_epochs,
+                     patience=args.patience, batch_size=args.batch_size, seed=args.seed, threads=args.threads,
+                     inputs=args.inputs)
+        if not (Path(cfg.data) / "manifest.json").exists():
+            raise ValueError(f"no dataset at {cfg.data} (run `make datasets` first)")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(cfg.threads)
+    windows, header = load_windows(cfg)
+    protocols = ("run", "window") if cfg.split == "both" else (cfg.split,)
+    results = [run_study(replace(cfg, split=p), windows, header, progress=not args.no_progress) for p in protocols]
+    if len(results) == 2:
+        gap = results[1]["metrics"]["accuracy"] - results[0]["metrics"]["accuracy"]
+        print(f"window split minus run split accuracy: {gap:+.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
