@@ -28,6 +28,7 @@ from mujoco import rollout
 from dtsim.config import check_interval, check_range
 from dtsim.kinematics import OPWParameters, opw_ik
 from dtsim.run import Channel, ClassInfo, Run
+from dtsim.seeding import run_rng
 
 SYSTEM = "staubli_tx60"
 MJCF_DIR = Path(__file__).resolve().parent.parent / "assets" / "mjcf" / "staubli_tx60"
@@ -341,3 +342,63 @@ class _Sim:
         control[onset:, m.nu + lock_joint] = 1.0
         _, sensors_2 = rollout.rollout(m, d, at_onset, control[None, onset:], control_spec=self.control_spec)
         return np.concatenate([sensors_1[0], sensors_2[0]]), lock_angle
+
+
+def figure(out_dir: Path, seed: int = 0, joint: int = 3, onset_time: float = 0.2) -> Path:
+    """Paper Fig. 2-4 for one drawn trajectory: the two squares, and every joint nominal vs. locked.
+
+    Args:
+        out_dir: folder for ``tx60_runs.png``.
+        seed: root seed; the trajectory is that of run 0.
+        joint: index (0-5) of the joint that locks.
+        onset_time: lock instant, s.
+
+    Returns:
+        The PNG path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gen = Generator(PAPER)
+    params, q_ref = gen._draw_trajectory(run_rng(seed, 0))
+    params.update(payload_kg=0.0, friction_scale=[1.0] * N_JOINTS)
+    nominal, _ = gen._sim.simulate(q_ref, params, None, None)
+    locked, angle = gen._sim.simulate(q_ref, params, joint, onset_time)
+    t = np.arange(q_ref.shape[0]) * PAPER.physics_dt_s
+    fig = plt.figure(figsize=(14, 6.5))
+    grid = fig.add_gridspec(3, 3)
+    ax3 = fig.add_subplot(grid[:, 0], projection="3d")
+    ax3.plot(*nominal[:, 6:9].T, label="nominal")
+    ax3.plot(*locked[:, 6:9].T, "--", label=f"J{joint + 1} locked at {onset_time:g} s")
+    ax3.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="tool0 path: two squares")
+    ax3.legend(fontsize=8)
+    for k in range(N_JOINTS):
+        ax = fig.add_subplot(grid[k % 3, 1 + k // 3])
+        ax.plot(t, np.degrees(nominal[:, k]), label="nominal")
+        ax.plot(t, np.degrees(locked[:, k]), "--", label="locked")
+        ax.axvline(onset_time, color="grey", linewidth=0.8)
+        ax.set_ylabel(f"q{k + 1} (deg)")
+        if k % 3 == 2:
+            ax.set_xlabel("time (s)")
+    fig.suptitle(f"TX60, side {params['side_m'] * 100:.1f} cm: joint {joint + 1} locked at {onset_time:g} s "
+                 f"(lock angle {math.degrees(angle):.2f} deg)")
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "tx60_runs.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m generators.staubli_tx60",
+                                     description="Draw the TX60 figure (squares, joints nominal vs. locked).")
+    parser.add_argument("--out", type=Path, default=Path("results/staubli_tx60"))
+    parser.add_argument("--joint", type=int, default=4, choices=range(1, 7), help="locked joint (1-6)")
+    parser.add_argument("--onset", type=float, default=0.2, help="lock instant, s")
+    cli = parser.parse_args()
+    print(figure(cli.out, joint=cli.joint - 1, onset_time=cli.onset))

@@ -204,8 +204,11 @@ def _evaluate(model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch: int = 4
 
 
 def train_model(cfg: Config, sets: dict[str, tuple[torch.Tensor, torch.Tensor]], n_classes: int,
-                progress: bool = True) -> tuple[nn.Module, dict[str, list[float]], int]:
-    """Train with early stopping on the validation loss; returns (best model, history, best epoch)."""
+                progress: bool = True, verbose: bool = True) -> tuple[nn.Module, dict[str, list[float]], int]:
+    """Train with early stopping on the validation loss; returns (best model, history, best epoch).
+
+    ``progress`` shows a tqdm bar per epoch; ``verbose`` prints one summary line per epoch to stderr.
+    """
     torch.manual_seed(cfg.seed)
     x_train, y_train = sets["train"]
     model = RecurrentClassifier(x_train.shape[2], n_classes, cfg.model)
@@ -237,7 +240,7 @@ def train_model(cfg: Config, sets: dict[str, tuple[torch.Tensor, torch.Tensor]],
         history["valid_loss"].append(valid_loss)
         history["valid_accuracy"].append(float((valid_pred == sets["valid"][1].numpy()).mean()))
         history["seconds"].append(time.perf_counter() - started)
-        if progress:
+        if verbose:
             print(f"{cfg.model} epoch {epoch}: train loss {total / n:.4f} acc {correct / n:.4f}, valid loss "
                   f"{valid_loss:.4f} acc {history['valid_accuracy'][-1]:.4f} ({history['seconds'][-1]:.0f} s)",
                   file=sys.stderr)

@@ -1,0 +1,24 @@
+"""Shared fixtures: tiny datasets built once per session in a temporary folder."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import pytest  # noqa: E402
+
+from dtsim.dataset import generate  # noqa: E402
+from dtsim.registry import load_system, preset  # noqa: E402
+from generators import REGISTRY  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def tiny_datasets(tmp_path_factory):
+    """system name -> folder of its tiny preset generated with 2 workers and seed 7."""
+    root = tmp_path_factory.mktemp("tiny")
+    out = {}
+    for name in REGISTRY:
+        config = preset(load_system(REGISTRY, name), "tiny")
+        out[name] = generate(REGISTRY, name, config, root / "w2", root_seed=7, workers=2, progress=False)
+    return out

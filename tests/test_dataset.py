@@ -1,0 +1,149 @@
+"""The engine: worker-count independence, kill-and-resume, atomic writes, validation of corrupted shards."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from dtsim import config as cfg
+from dtsim.dataset import assign_splits, generate
+from dtsim.errors import UsageError
+from dtsim.registry import load_system, preset
+from dtsim.shards import iter_dataset, validate_dataset
+from generators import REGISTRY
+
+REPO = Path(__file__).resolve().parent.parent
+SYSTEM = "staubli_tx60"
+TINY = preset(load_system(REGISTRY, SYSTEM), "tiny")
+
+
+def _arrays(folder: Path) -> list[tuple]:
+    return [(r.run_index, r.split, r.time, r.channels, r.step_class, json.dumps(r.fault, sort_keys=True))
+            for r in iter_dataset(folder)]
+
+
+def _assert_same_arrays(a: Path, b: Path) -> None:
+    runs_a, runs_b = _arrays(a), _arrays(b)
+    assert len(runs_a) == len(runs_b)
+    for x, y in zip(runs_a, runs_b, strict=True):
+        assert x[0] == y[0] and x[1] == y[1] and x[5] == y[5]
+        for u, v in zip(x[2:5], y[2:5], strict=True):
+            np.testing.assert_array_equal(u, v)
+
+
+def test_one_and_two_workers_give_identical_arrays(tiny_datasets, tmp_path):
+    one = generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, workers=1, progress=False)
+    _assert_same_arrays(one, tiny_datasets[SYSTEM])
+
+
+def test_splits_are_stratified_disjoint_and_non_empty():
+    classes = [i % 49 for i in range(49 * 10)]
+    splits = np.array(assign_splits(classes, (0.64, 0.16, 0.20), 0))
+    for name, share in (("train", 0.64), ("valid", 0.16), ("test", 0.20)):
+        assert abs((splits == name).mean() - share) < 0.01
+        per_class = [(splits[np.array(classes) == c] == name).sum() for c in range(49)]
+        assert max(per_class) - min(per_class) <= 1
+    tiny = assign_splits(list(range(49)), (0.64, 0.16, 0.20), 0)
+    assert set(tiny) == {"train", "valid", "test"}
+
+
+def test_existing_dataset_is_not_overwritten_without_flag(tiny_datasets):
+    folder = tiny_datasets[SYSTEM]
+    before = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+    with pytest.raises(UsageError, match="--overwrite"):
+        generate(REGISTRY, SYSTEM, TINY, folder.parent, root_seed=7, workers=1, progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == before
+
+
+def test_resume_refuses_another_config(tiny_datasets):
+    other = cfg.with_overrides(TINY, ["settle_s=0.2"])
+    with pytest.raises(UsageError, match="config differs"):
+        generate(REGISTRY, SYSTEM, other, tiny_datasets[SYSTEM].parent, root_seed=7, resume=True, progress=False)
+
+
+def _manifest_shards(folder: Path) -> int:
+    try:
+        return len(json.loads((folder / "manifest.json").read_text())["shards"])
+    except (OSError, json.JSONDecodeError, KeyError):
+        return 0
+
+
+def test_killed_generation_resumes_to_the_uninterrupted_result(tmp_path):
+    overrides = ["runs_per_class=4", "runs_per_shard=7"]  # 196 runs in 28 shards
+    command = [sys.executable, "-m", "generators", "generate", SYSTEM, "--preset", "tiny", "--workers", "1",
+               "--seed", "5", "--no-progress"] + [a for o in overrides for a in ("--set", o)]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(command + ["--out", str(killed)], cwd=REPO, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while _manifest_shards(killed / SYSTEM) < 3 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = _manifest_shards(killed / SYSTEM)
+    assert 3 <= done < 28, "the generation must be killed midway"
+    assert validate_dataset(killed / SYSTEM) != []  # incomplete: never mistaken for a finished dataset
+    resumed = subprocess.run(command + ["--out", str(killed), "--resume"], cwd=REPO, capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    whole = generate(REGISTRY, SYSTEM, cfg.with_overrides(TINY, overrides), tmp_path / "whole", root_seed=5,
+                     workers=2, progress=False)
+    _assert_same_arrays(killed / SYSTEM, whole)
+    assert not list((killed / SYSTEM).glob("*.partial"))
+
+
+def _copy(folder: Path, tmp_path: Path) -> Path:
+    target = tmp_path / folder.name
+    target.mkdir()
+    for p in folder.iterdir():
+        (target / p.name).write_bytes(p.read_bytes())
+    return target
+
+
+def test_validate_fails_a_truncated_shard(tiny_datasets, tmp_path):
+    folder = _copy(tiny_datasets[SYSTEM], tmp_path)
+    shard = sorted(folder.glob("shard_*.h5"))[1]
+    shard.write_bytes(shard.read_bytes()[: shard.stat().st_size // 2])
+    problems = validate_dataset(folder)
+    assert any(shard.name in p for p in problems)
+    out = subprocess.run([sys.executable, "-m", "dtsim", "validate", str(folder)], cwd=REPO, capture_output=True,
+                         text=True)
+    assert out.returncode == 1 and shard.name in out.stderr
+
+
+def test_validate_fails_a_bit_flip(tiny_datasets, tmp_path):
+    folder = _copy(tiny_datasets[SYSTEM], tmp_path)
+    shard = sorted(folder.glob("shard_*.h5"))[0]
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    shard.write_bytes(bytes(data))
+    assert any("sha256" in p for p in validate_dataset(folder))
+
+
+def test_validate_shard_catches_broken_label_invariants(tiny_datasets, tmp_path):
+    folder = _copy(tiny_datasets[SYSTEM], tmp_path)
+    shard = sorted(folder.glob("shard_*.h5"))[0]
+    with h5py.File(shard, "r+") as f:
+        group = f["runs"][sorted(f["runs"])[1]]  # run 1: a fault run
+        labels = group["labels/step_class"]
+        labels[...] = 0
+    from dtsim.shards import validate_shard
+
+    assert any("not labelled" in p for p in validate_shard(shard))
+
+
+def test_shards_record_config_seed_versions_and_commit(tiny_datasets):
+    shard = sorted(tiny_datasets[SYSTEM].glob("shard_*.h5"))[0]
+    with h5py.File(shard, "r") as f:
+        assert json.loads(f.attrs["config"]) == cfg.to_dict(TINY)
+        assert int(f.attrs["root_seed"]) == 7
+        versions = json.loads(f.attrs["versions"])
+        assert {"dtsim", "git_commit", "git_dirty", "mujoco", "numpy", "h5py", "python"} <= set(versions)
+        assert f["meta/mjcf_xml"][()].decode().startswith("<mujoco")

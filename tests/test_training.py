@@ -1,0 +1,66 @@
+"""TX60 classifier: window labelling rule and a few training steps on a tiny dataset built in the test."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from training import gru_classifier as gc
+
+
+def test_windows_keep_only_80_percent_pure_windows():
+    channels = np.arange(30, dtype=np.float32)[:, None]
+    labels = np.array([0] * 15 + [7] * 15, dtype=np.int16)
+    x, y = gc.make_windows(channels, labels, window=10, purity=0.8)
+    starts = x[:, 0, 0].astype(int)
+    # Window starting at s holds 15 - s nominal steps: kept as 0 while s <= 7, as 7 from s >= 13.
+    assert starts.tolist() == list(range(0, 8)) + list(range(13, 21))
+    assert y.tolist() == [0] * 8 + [7] * 8
+    np.testing.assert_array_equal(x[3, :, 0], np.arange(3, 13))
+
+
+def test_window_split_is_stratified_and_run_split_keeps_runs_apart():
+    rng = np.random.default_rng(0)
+    n = 2000
+    w = gc.Windows(x=rng.normal(size=(n, 10, 3)).astype(np.float32), y=rng.integers(0, 4, n),
+                   run=np.repeat(np.arange(100), 20), split=np.repeat(rng.choice(["train", "valid", "test"], 100), 20))
+    by_run = gc.split_windows(w, "run", 0)
+    runs = {k: set(w.run[v]) for k, v in by_run.items()}
+    assert not (runs["train"] & runs["test"] or runs["train"] & runs["valid"] or runs["valid"] & runs["test"])
+    by_window = gc.split_windows(w, "window", 0)
+    assert sum(v.size for v in by_window.values()) == n
+    assert abs(by_window["test"].size / n - 0.2) < 0.01
+    assert abs(by_window["valid"].size / n - 0.16) < 0.01
+
+
+@pytest.mark.parametrize("model", ["gru", "lstm"])
+def test_classifier_trains_a_few_steps_and_writes_its_results(tiny_datasets, tmp_path, model):
+    data = tiny_datasets["staubli_tx60"]
+    code = gc.main(["--data", str(data), "--out", str(tmp_path), "--model", model, "--max-epochs", "2",
+                    "--no-progress"])
+    assert code == 0
+    out = tmp_path / f"{model}-run-split"
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["epochs_run"] == 2
+    assert 0.0 <= metrics["metrics"]["accuracy"] <= 1.0
+    assert metrics["history"]["train_loss"][1] < metrics["history"]["train_loss"][0]
+    assert (out / "confusion_matrix.png").stat().st_size > 10_000
+    assert (out / "training_curves.png").exists()
+    checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert checkpoint["inputs"] == ["q_1", "q_2", "q_3", "q_4", "q_5", "q_6", "ee_x", "ee_y", "ee_z"]
+    assert set(checkpoint["dataset_sha256"]) == {p.name for p in data.glob("shard_*.h5")}
+
+
+def test_model_has_the_paper_layer_sizes():
+    model = gc.RecurrentClassifier(9, 49, "gru")
+    assert (model.rnn1.hidden_size, model.rnn2.hidden_size) == (64, 32)
+    assert [m.out_features for m in model.head if isinstance(m, torch.nn.Linear)] == [64, 49]
+    assert model(torch.zeros(5, 10, 9)).shape == (5, 49)
+
+
+def test_missing_dataset_exits_2(tmp_path, capsys):
+    assert gc.main(["--data", str(tmp_path / "none")]) == 2
+    assert "make datasets" in capsys.readouterr().err
