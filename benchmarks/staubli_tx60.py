@@ -24,8 +24,8 @@ def _bare_steps_per_second(n_repeats: int = 20) -> float:
     """
     config = tx.PAPER
     gen = tx.Generator(config)
-    sim = gen._sim
-    _, q_ref = gen._draw_trajectory(run_rng(0, 0))
+    sim = gen.sim
+    _, q_ref = gen.draw_trajectory(run_rng(0, 0))
     qd_ref = np.gradient(q_ref, config.physics_dt_s, axis=0)
     control = sim.kp * q_ref + sim.kv * qd_ref
     model, data = sim.model, sim.data

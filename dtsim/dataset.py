@@ -23,6 +23,7 @@ from tqdm import tqdm
 from dtsim import config as cfg
 from dtsim import seeding, versions
 from dtsim.errors import UsageError, ValidationError
+from dtsim.registry import load_system
 from dtsim.run import SPLITS
 from dtsim.shards import MANIFEST, ShardHeader, fsync_replace, sha256_file, validate_dataset, write_shard
 
@@ -188,8 +189,7 @@ def generate(
     Returns:
         The dataset folder.
     """
-    if system_name not in table:
-        raise UsageError(f"unknown system {system_name!r} (known: {', '.join(sorted(table))})")
+    module = load_system(table, system_name).__name__
     if workers < 1:
         raise UsageError(f"--workers={workers} must be at least 1")
     out_dir = Path(out_root) / config.dataset_name
@@ -201,7 +201,6 @@ def generate(
         print(f"root seed: {root_seed}")
     if root_seed < 0:
         raise UsageError(f"--seed={root_seed} must be non-negative")
-    module = table[system_name]
     tasks = plan(module, config, root_seed, out_dir)
     base = {
         "schema": "dtsim.manifest", "schema_version": MANIFEST_SCHEMA_VERSION, "system": system_name,

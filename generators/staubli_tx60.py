@@ -187,14 +187,15 @@ class Generator:
 
     # ------------------------------------------------------------------ physics
     @functools.cached_property
-    def _sim(self) -> _Sim:
-        return _Sim(self.config)
+    def sim(self) -> Simulator:
+        """The process's MuJoCo model and data, built on first use."""
+        return Simulator(self.config)
 
     def run(self, run_index: int, rng: np.random.Generator) -> Run:
         """Simulate run ``run_index`` with its own random stream ``rng``."""
         cfg = self.config
         info = self.classes[self.class_of(run_index)]
-        params, q_ref = self._draw_trajectory(rng)
+        params, q_ref = self.draw_trajectory(rng)
         rnd = cfg.randomisation
         params["payload_kg"] = float(rng.uniform(*rnd.payload_kg))
         params["friction_scale"] = rng.uniform(*rnd.friction_scale, size=N_JOINTS).tolist()
@@ -207,7 +208,7 @@ class Generator:
             lock_joint = JOINTS.index(fault["joint"])
             fault["onset_index"] = int(round(fault["onset_time"] / self.dt))
             fault["severity"] = 1.0
-        sensors, lock_angle = self._sim.simulate(q_ref, params, lock_joint, fault.get("onset_time"))
+        sensors, lock_angle = self.sim.simulate(q_ref, params, lock_joint, fault.get("onset_time"))
         if lock_angle is not None:
             fault["lock_angle_rad"] = lock_angle
 
@@ -224,14 +225,14 @@ class Generator:
         return Run(run_index=run_index, time=time, channels=channels, step_class=step_class,
                    class_id=info.class_id, fault=fault, params=params)
 
-    def _draw_trajectory(self, rng: np.random.Generator) -> tuple[dict, np.ndarray]:
+    def draw_trajectory(self, rng: np.random.Generator) -> tuple[dict, np.ndarray]:
         """Draw the two squares and return (parameters, (n_physics_steps, 6) joint reference in rad).
 
         Squares whose reference leaves the reachable set or the joint ranges are redrawn from the same stream.
         """
         cfg = self.config
         tr = cfg.trajectory
-        low, high = self._sim.joint_range.T
+        low, high = self.sim.joint_range.T
         for _attempt in range(100):
             side = float(rng.uniform(*tr.side_m))
             centre = np.array([rng.uniform(*tr.centre_x_m), rng.uniform(*tr.centre_y_m), rng.uniform(*tr.centre_z_m)])
@@ -274,7 +275,7 @@ def _scene_xml() -> str:
     return spec.to_xml()
 
 
-class _Sim:
+class Simulator:
     """The MuJoCo model and data of one process, with the per-run parameter changes undone between runs."""
 
     def __init__(self, config: Config):
@@ -362,10 +363,10 @@ def figure(out_dir: Path, seed: int = 0, joint: int = 3, onset_time: float = 0.2
     import matplotlib.pyplot as plt
 
     gen = Generator(PAPER)
-    params, q_ref = gen._draw_trajectory(run_rng(seed, 0))
+    params, q_ref = gen.draw_trajectory(run_rng(seed, 0))
     params.update(payload_kg=0.0, friction_scale=[1.0] * N_JOINTS)
-    nominal, _ = gen._sim.simulate(q_ref, params, None, None)
-    locked, angle = gen._sim.simulate(q_ref, params, joint, onset_time)
+    nominal, _ = gen.sim.simulate(q_ref, params, None, None)
+    locked, angle = gen.sim.simulate(q_ref, params, joint, onset_time)
     t = np.arange(q_ref.shape[0]) * PAPER.physics_dt_s
     fig = plt.figure(figsize=(14, 6.5))
     grid = fig.add_gridspec(3, 3)

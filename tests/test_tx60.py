@@ -69,14 +69,14 @@ def test_locked_joint_holds_its_angle_while_the_others_move(generator, joint):
     # The reference of the locked joint keeps moving too (the fault is in the mechanism, not the controller).
     assert np.ptp(run.channels[onset:, 9 + joint]) > 1e-3
     # Physically locked, not clamped in the recording: the nominal run of the same trajectory moves that joint.
-    nominal = generator._sim.simulate(*_reference(generator, run_index), None, None)[0]
+    nominal = generator.sim.simulate(*_reference(generator, run_index), None, None)[0]
     stride = round(generator.dt / CLEAN.physics_dt_s)
     assert np.ptp(nominal[::stride][onset:, joint]) > 5e-3
 
 
 def _reference(generator, run_index):
     rng = run_rng(3, run_index)
-    params, q_ref = generator._draw_trajectory(rng)
+    params, q_ref = generator.draw_trajectory(rng)
     params.update(payload_kg=0.0, friction_scale=[1.0] * 6)
     return q_ref, params
 

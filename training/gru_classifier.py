@@ -316,6 +316,31 @@ def run_study(cfg: Config, windows: Windows, header: dict, progress: bool = True
     return result
 
 
+def write_summary(out: Path) -> Path:
+    """Collect every ``*/metrics.json`` under ``out`` into ``summary.md`` (ours beside the paper's) and return it."""
+    rows = []
+    for path in sorted(out.glob("*/metrics.json")):
+        m = json.loads(path.read_text())
+        paper = m["paper"]
+        rows.append(
+            f"| {m['model'].upper()} | {m['split']} | {m['metrics']['accuracy']:.4f} | {m['metrics']['macro_f1']:.4f} "
+            f"| {m['metrics']['weighted_f1']:.4f} | {paper['accuracy']:.4f} | "
+            f"{'–' if paper['macro_f1'] is None else format(paper['macro_f1'], '.4f')} "
+            f"| {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']} | {m['epochs_run']} "
+            f"({m['best_epoch']}) | {m['train_seconds'] / 60:.1f} |"
+        )
+    text = (
+        "# TX60 fault classifier: ours beside the paper's\n\n"
+        "The paper (tx60_gru.txt, Table 2 and section 5.4) split windows with a stratified 80/20 split, i.e. like our "
+        "`window` protocol; `run` keeps every window of a run on one side.\n\n"
+        "| model | split | accuracy | macro-F1 | weighted-F1 | paper accuracy | paper macro-F1 "
+        "| windows train/valid/test | epochs (best) | training min |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    (out / "summary.md").write_text(text)
+    return out / "summary.md"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m training.gru_classifier", description=__doc__,
@@ -350,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(results) == 2:
         gap = results[1]["metrics"]["accuracy"] - results[0]["metrics"]["accuracy"]
         print(f"window split minus run split accuracy: {gap:+.4f}")
+    print(f"summary: {write_summary(Path(cfg.out))}")
     return 0
 
 
