@@ -19,9 +19,9 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 datasets: $(STAMP)
-	for system in $$($(PY) -m generators list --names); do \
-	  $(PY) -m generators generate $$system --preset paper --out data --workers $(WORKERS) --seed $(SEED) --resume \
-	  || exit $$?; \
+	$(PY) -m generators list --datasets | while read system preset; do \
+	  $(PY) -m generators generate $$system --preset $$preset --out data --workers $(WORKERS) --seed $(SEED) \
+	    --resume || exit $$?; \
 	done
 
 test: $(STAMP)

@@ -73,12 +73,24 @@ def assign_splits(class_of: list[int], fractions: tuple[float, float, float], ro
     return out.tolist()
 
 
+def chronological_splits(n_runs: int, fractions: tuple[float, float, float]) -> list[str]:
+    """Time-ordered split: runs are in time order by run index, so train < valid < test in time."""
+    bounds = np.round(np.cumsum(fractions)[:2] * n_runs).astype(int)
+    return [SPLITS[int(np.searchsorted(bounds, i, side="right"))] for i in range(n_runs)]
+
+
 def plan(module: str, config: Any, root_seed: int, out_dir: Path) -> list[ShardTask]:
-    """Split the dataset's runs into shard tasks (independent of the number of workers)."""
+    """Split the dataset's runs into shard tasks (independent of the number of workers).
+
+    Splits are stratified by class (default) or chronological when the config's ``split_policy`` says so.
+    """
     system = importlib.import_module(module)
     generator = system.Generator(config)
     n_runs = generator.n_runs
-    splits = assign_splits([generator.class_of(i) for i in range(n_runs)], config.split_fractions, root_seed)
+    if getattr(config, "split_policy", "stratified") == "chronological":
+        splits = chronological_splits(n_runs, config.split_fractions)
+    else:
+        splits = assign_splits([generator.class_of(i) for i in range(n_runs)], config.split_fractions, root_seed)
     per_shard = config.runs_per_shard
     n_shards = (n_runs + per_shard - 1) // per_shard
     config_dict = cfg.to_dict(config)
@@ -100,7 +112,11 @@ def make_shard(task: ShardTask) -> dict[str, Any]:
     system = importlib.import_module(task.module)
     config = cfg.from_dict(system.Config, task.config)
     generator = system.Generator(config)
-    runs = [generator.run(i, seeding.run_rng(task.root_seed, i)) for i in task.run_indices]
+    rngs = [seeding.run_rng(task.root_seed, i) for i in task.run_indices]
+    if hasattr(generator, "run_batch"):  # systems that simulate many runs in one model (same arrays as one by one)
+        runs = generator.run_batch(list(task.run_indices), rngs)
+    else:
+        runs = [generator.run(i, rng) for i, rng in zip(task.run_indices, rngs, strict=True)]
     header = ShardHeader(
         system=system.SYSTEM, config_json=cfg.to_json(config), root_seed=task.root_seed, n_shards=task.n_shards,
         dt=generator.dt, channels=tuple(generator.channels), classes=tuple(generator.classes),

@@ -52,7 +52,7 @@ class Run:
         fault: JSON-compatible fault description: kind, joint, onset_time, onset_index, severity.
         termination: ``{"status": "completed"}`` or ``{"status": "truncated", "reason": ...}``.
         params: JSON-compatible randomised parameters of this run (what makes two runs of a class differ).
-        extras: further per-step arrays, written under the run's group by name.
+        extras: further arrays of the run (per step or per run, e.g. features), written under ``extras/<name>``.
     """
 
     run_index: int

@@ -173,6 +173,7 @@ class RunRecord:
     fault: dict[str, Any]
     termination: dict[str, Any]
     params: dict[str, Any]
+    extras: dict[str, np.ndarray]
 
 
 def read_header(path: Path) -> dict[str, Any]:
@@ -210,6 +211,7 @@ def iter_shard(path: Path) -> Iterator[RunRecord]:
                 fault=json.loads(g.attrs["fault"]),
                 termination=json.loads(g.attrs["termination"]),
                 params=json.loads(g.attrs["params"]),
+                extras={k: v[()] for k, v in g["extras"].items()} if "extras" in g else {},
             )
 
 

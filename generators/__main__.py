@@ -26,6 +26,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     lister = sub.add_parser("list", help="list the registered systems and their presets")
     lister.add_argument("--names", action="store_true", help="print the system names only, one a line")
+    lister.add_argument("--datasets", action="store_true",
+                        help="print 'system preset' for every paper-scale dataset that make datasets builds")
     gen = sub.add_parser("generate", help="generate a dataset")
     gen.add_argument("system", help="registered system name (see 'list')")
     gen.add_argument("--preset", default="paper", help="config preset (default: paper)")
@@ -51,6 +53,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "list":
             if args.names:
                 print("\n".join(sorted(REGISTRY)))
+                return 0
+            if args.datasets:
+                for name in sorted(REGISTRY):
+                    for preset_name in getattr(load_system(REGISTRY, name), "DATASETS", ("paper",)):
+                        print(name, preset_name)
                 return 0
             for name in sorted(REGISTRY):
                 module = load_system(REGISTRY, name)

@@ -276,7 +276,7 @@ def _scene_xml() -> str:
 
 
 class Simulator:
-    """The MuJoCo model and data of one process, with the per-run parameter changes undone between runs."""
+    """The MuJoCo model and data of one process; every run sets its own friction, payload and lock angle first."""
 
     def __init__(self, config: Config):
         self.model = mujoco.MjModel.from_xml_path(str(SCENE))

@@ -60,3 +60,15 @@ def test_validate_bad_path_exits_2(tmp_path):
     result = subprocess.run([sys.executable, "-m", "dtsim", "validate", str(tmp_path / "missing")], cwd=REPO,
                             capture_output=True, text=True)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
+
+
+def test_info_and_validate_describe_a_dataset(tiny_datasets):
+    folder = tiny_datasets["staubli_tx60"]
+    info = subprocess.run([sys.executable, "-m", "dtsim", "info", str(folder)], cwd=REPO, capture_output=True,
+                          text=True)
+    assert info.returncode == 0
+    assert "runs        49 in 4 shards" in info.stdout and "q_1 [rad]" in info.stdout
+    shard = sorted(folder.glob("shard_*.h5"))[0]
+    check = subprocess.run([sys.executable, "-m", "dtsim", "validate", str(shard)], cwd=REPO, capture_output=True,
+                           text=True)
+    assert check.returncode == 0 and "valid" in check.stdout

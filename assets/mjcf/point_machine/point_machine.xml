@@ -1,0 +1,24 @@
+<!-- Railway point machine (SP-6M type) as a MuJoCo slider: drive rod + switch blades on one slide joint.
+     The DC series motor, the load profile along the throw, rail-chair friction and the end stops act through native
+     numba callbacks (generators/point_machine_physics.py): the motor current is the state of a user-dynamics actuator
+     and its force comes from a user gain; constraints are off, so many machines can share one model.
+     README.md maps every paper parameter onto this model. -->
+<mujoco model="point_machine">
+  <compiler autolimits="true"/>
+  <!-- RK4 at 0.1 ms, as the paper integrates Eqs. 5-7 (point_machine.txt). No gravity: the throw is horizontal. -->
+  <option timestep="1e-4" integrator="RK4" gravity="0 0 0">
+    <flag contact="disable" constraint="disable"/>
+  </option>
+  <worldbody>
+    <body name="drive_rod">
+      <!-- x = 0 at the start of the throw, + along the throw. armature = reflected motor inertia J n^2 eta / rho^2,
+           set per machine by the generator; the body mass is the rod plus the moving share of the blades. -->
+      <joint name="throw" type="slide" axis="1 0 0" armature="1"/>
+      <geom type="box" size="0.08 0.015 0.015" mass="150" contype="0" conaffinity="0" rgba="0.5 0.5 0.55 1"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <!-- act = motor current (A); force = K_t phi(I) I n eta / rho from mjcb_act_gain; dI/dt from mjcb_act_dyn. -->
+    <general name="motor" joint="throw" dyntype="user" gaintype="user" biastype="none" actdim="1"/>
+  </actuator>
+</mujoco>

@@ -1,0 +1,328 @@
+"""Native physics of the point machine, as numba ``@cfunc`` MuJoCo callbacks and a plain RK4 of the same equations.
+
+The DC series motor, the load along the throw, rail-chair friction and the end stops.
+
+State of machine k in a model of N machines: rod position x = qpos[k] (m), rod speed v = qvel[k] (m/s), motor current
+I = act[k] (A). The drive is rigid: motor speed omega = v n / rho, output-shaft speed omega_out = v / rho. All loads
+are output-shaft torques (N*m), turned into rod forces by 1 / rho; the motor torque reaches the rod as
+K_t phi(I) I n eta / rho (worm gear n, efficiency eta), and the motor inertia as the armature J n^2 eta / rho^2, so
+that the rod equation is Eq. 6 of point_machine.txt multiplied by n eta / rho.
+
+Per-machine parameters and time tables live in ``mjData.userdata`` (layout below); the callbacks guard on a marker
+in it, so other models in the same process (the TX60, the ArmPi) step untouched.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from numba import carray, cfunc, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from dtsim import native
+from dtsim.dcmotor import series_motor_current_rate, series_motor_torque, stribeck_torque
+
+MAGIC = 1520.154  # userdata[0]: this model is a point-machine model (1,520 mm gauge, 154 mm stroke)
+HEADER = 8  # [MAGIC, n_machines, n_params, n_table, table_dt, table_start, scratch_start, 0]
+N_ANCHORS = 8
+PARAMS = (
+    "supply_v",  # nominal supply U0, V
+    "resistance_ohm",  # Ra(T) + Rf (+ line), ohm
+    "inductance_h",
+    "ke",  # V*s/rad at the rated current
+    "kt",  # N*m/A at the rated current
+    "rated_current_a",
+    "saturation_current_a",
+    "drive_gain",  # n eta / rho, 1/m: motor torque -> rod force
+    "motor_per_rod",  # n / rho, rad/m: rod speed -> motor speed
+    "inv_rho",  # 1 / rho, rad/m: output torque -> rod force, rod speed -> output speed
+    "stroke_m",  # detection contact opens and the end stop starts here
+    "coulomb_nm", "static_nm", "stribeck_speed", "viscous_nms",  # rail-chair friction, output side (Eq. 7)
+    *(f"anchor_x_{i}" for i in range(N_ANCHORS)),  # m
+    *(f"anchor_t_{i}" for i in range(N_ANCHORS)),  # N*m, load torque at the anchors
+    "spike_x_m", "spike_width_m", "spike_nm",  # obstruction: sin^2 bump of this peak torque
+    "wall_x_m",  # a stalled obstruction: an end stop here (inf when none)
+    "power_off",  # 1: the control circuit has cut the supply (stall time-out)
+    "open_tau_s",  # current decay time constant once the circuit is open
+    "stop_stiffness", "stop_damping",  # end stops, N/m and N*s/m
+    "speed_smoothing",  # m/s, regularises sgn(v) of the dissipative loads
+    "has_vibration", "has_contact",  # 1 when the vibration / contact-resistance table is not all zeros
+)
+P = {name: i for i, name in enumerate(PARAMS)}
+N_PARAMS = len(PARAMS)
+# Integer positions, frozen into the native code as constants.
+_ANCHOR_T_0 = P["anchor_t_0"]
+_ANCHOR_X_0 = P["anchor_x_0"]
+_COULOMB_NM = P["coulomb_nm"]
+_DRIVE_GAIN = P["drive_gain"]
+_INDUCTANCE_H = P["inductance_h"]
+_INV_RHO = P["inv_rho"]
+_HAS_CONTACT = P["has_contact"]
+_HAS_VIBRATION = P["has_vibration"]
+_KE = P["ke"]
+_KT = P["kt"]
+_MOTOR_PER_ROD = P["motor_per_rod"]
+_OPEN_TAU_S = P["open_tau_s"]
+_POWER_OFF = P["power_off"]
+_RATED_CURRENT_A = P["rated_current_a"]
+_RESISTANCE_OHM = P["resistance_ohm"]
+_SATURATION_CURRENT_A = P["saturation_current_a"]
+_SPEED_SMOOTHING = P["speed_smoothing"]
+_SPIKE_NM = P["spike_nm"]
+_SPIKE_WIDTH_M = P["spike_width_m"]
+_SPIKE_X_M = P["spike_x_m"]
+_STATIC_NM = P["static_nm"]
+_STOP_DAMPING = P["stop_damping"]
+_STOP_STIFFNESS = P["stop_stiffness"]
+_STRIBECK_SPEED = P["stribeck_speed"]
+_STROKE_M = P["stroke_m"]
+_SUPPLY_V = P["supply_v"]
+_VISCOUS_NMS = P["viscous_nms"]
+_WALL_X_M = P["wall_x_m"]
+TABLES = ("supply_factor", "vibration_n", "contact_ohm")  # per machine, sampled every table_dt from t = 0
+N_TABLES = len(TABLES)
+
+
+def userdata_size(n_machines: int, n_table: int) -> int:
+    """Doubles of userdata for ``n_machines`` machines with tables of ``n_table`` samples (+ 2 scratch each)."""
+    return HEADER + n_machines * (N_PARAMS + N_TABLES * n_table + 2)
+
+
+def pack_userdata(params: np.ndarray, tables: np.ndarray, table_dt: float) -> np.ndarray:
+    """Userdata for (n_machines, N_PARAMS) parameters and (n_machines, N_TABLES, n_table) tables."""
+    n_machines, n_table = params.shape[0], tables.shape[2]
+    out = np.zeros(userdata_size(n_machines, n_table))
+    table_start = HEADER + n_machines * N_PARAMS
+    scratch_start = table_start + tables.size
+    out[:7] = (MAGIC, n_machines, N_PARAMS, n_table, table_dt, table_start, scratch_start)
+    out[HEADER:table_start] = params.ravel()
+    out[table_start:scratch_start] = tables.ravel()
+    return out
+
+
+# ----------------------------------------------------------------------------------- equations (njit, shared)
+
+
+@njit(cache=True)
+def table_value(ud, machine, table, t):
+    """Linear interpolation of table ``table`` of ``machine`` at time t (held at the ends)."""
+    n_table = int(ud[3])
+    pos = t / ud[4]
+    if pos <= 0.0:
+        pos = 0.0
+    top = n_table - 1.0
+    if pos >= top:
+        pos = top
+    i = int(pos)
+    if i >= n_table - 1:
+        i = n_table - 2
+    frac = pos - i
+    base = int(ud[5]) + (machine * N_TABLES + table) * n_table
+    return ud[base + i] * (1.0 - frac) + ud[base + i + 1] * frac
+
+
+@njit(cache=True)
+def load_torque(p, x):
+    """Load torque of the switching mechanism at rod position x, N*m at the output shaft (>= 0)."""
+    xs = p[_ANCHOR_X_0:_ANCHOR_X_0 + N_ANCHORS]
+    ts = p[_ANCHOR_T_0:_ANCHOR_T_0 + N_ANCHORS]
+    if x <= xs[0]:
+        base = ts[0]
+    elif x >= xs[N_ANCHORS - 1]:
+        base = ts[N_ANCHORS - 1]
+    else:
+        base = ts[0]
+        for i in range(N_ANCHORS - 1):
+            if x < xs[i + 1]:
+                w = (x - xs[i]) / (xs[i + 1] - xs[i]) if xs[i + 1] > xs[i] else 1.0
+                base = ts[i] + w * (ts[i + 1] - ts[i])
+                break
+    width = p[_SPIKE_WIDTH_M]
+    if width > 0.0:
+        u = (x - p[_SPIKE_X_M]) / width
+        if 0.0 < u < 1.0:
+            spike = p[_SPIKE_NM] * math.sin(math.pi * u) ** 2
+            if spike > base:
+                base = spike
+    return base
+
+
+@njit(cache=True)
+def current_rate(p, ud, machine, t, x, v, current):
+    """dI/dt, A/s: Eq. 5 with the series field; an open circuit (end of throw or power cut) decays the current."""
+    if x >= p[_STROKE_M] or p[_POWER_OFF] > 0.5:
+        return -current / p[_OPEN_TAU_S]
+    supply = p[_SUPPLY_V] * table_value(ud, machine, 0, t)
+    resistance = p[_RESISTANCE_OHM]
+    if p[_HAS_CONTACT] > 0.5:
+        resistance += table_value(ud, machine, 2, t)
+    omega = v * p[_MOTOR_PER_ROD]
+    return series_motor_current_rate(supply, current, omega, resistance, p[_INDUCTANCE_H], p[_KE],
+                                     p[_RATED_CURRENT_A], p[_SATURATION_CURRENT_A])
+
+
+@njit(cache=True)
+def drive_gain(p, current):
+    """Rod force per ampere, N/A: K_t phi(I) n eta / rho (the actuator gain)."""
+    torque = series_motor_torque(current, p[_KT], p[_RATED_CURRENT_A], p[_SATURATION_CURRENT_A])
+    if current == 0.0:
+        return p[_KT] * p[_DRIVE_GAIN]
+    return torque / current * p[_DRIVE_GAIN]
+
+
+@njit(cache=True)
+def passive_force(p, ud, machine, t, x, v):
+    """Every force on the rod except the motor's, N: load, rail-chair friction, train vibration, end stops."""
+    inv_rho = p[_INV_RHO]
+    sgn = math.tanh(v / p[_SPEED_SMOOTHING])
+    force = -load_torque(p, x) * inv_rho * sgn
+    omega_out = v * inv_rho
+    force -= inv_rho * stribeck_torque(omega_out, p[_COULOMB_NM], p[_STATIC_NM], p[_STRIBECK_SPEED],
+                                       p[_VISCOUS_NMS], p[_SPEED_SMOOTHING] * inv_rho)
+    if p[_HAS_VIBRATION] > 0.5:
+        force += table_value(ud, machine, 1, t)
+    k, c = p[_STOP_STIFFNESS], p[_STOP_DAMPING]
+    stroke = p[_STROKE_M]
+    if x > stroke:
+        force -= k * (x - stroke) + c * v
+    if x < 0.0:
+        force -= k * x + c * v
+    wall = p[_WALL_X_M]
+    if x > wall:
+        force -= k * (x - wall) + c * v
+    return force
+
+
+# ------------------------------------------------------------------------------------------- native callbacks
+
+
+@intrinsic
+def _as_pointer(typingctx, address):
+    signature = types.voidptr(address)
+
+    def codegen(context, builder, sig, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return signature, codegen
+
+
+@njit(cache=False)
+def _doubles(address, n):
+    return carray(_as_pointer(address), (n,), dtype=np.float64)
+
+
+@njit(cache=False)
+def _words(address, n):
+    return carray(_as_pointer(address), (n,), dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=1)
+def _callbacks():
+    """Compile the three callbacks for this process's MuJoCo build (offsets baked in as constants)."""
+    nv_w, nud_w = native.model_size_word("nv"), native.model_size_word("nuserdata")
+    qpos_w, qvel_w, act_w = (native.data_pointer_word(f) for f in ("qpos", "qvel", "act"))
+    qfp_w, ud_w = native.data_pointer_word("qfrc_passive"), native.data_pointer_word("userdata")
+    time_w = native.data_time_word()
+    top_w = max(qpos_w, qvel_w, act_w, qfp_w, ud_w) + 1
+    header = HEADER
+
+    @njit
+    def userdata_of(m, d):
+        sizes = _words(m, nud_w + 1)
+        n_ud = sizes[nud_w]
+        if n_ud < header:
+            return _doubles(0, 0), False
+        ud = _doubles(_words(d, top_w)[ud_w], n_ud)
+        if ud[0] != MAGIC or int(ud[1]) != sizes[nv_w]:
+            return ud, False
+        return ud, True
+
+    # mj_passive runs before mj_fwdActuation in every forward pass (every RK4 stage), on the same state: the passive
+    # callback computes all machines at once and leaves dI/dt and the gain in scratch for the actuator callbacks.
+    @cfunc(types.void(types.int64, types.int64))
+    def passive(m, d):
+        ud, ok = userdata_of(m, d)
+        if not ok:
+            return
+        words = _words(d, top_w)
+        n = int(ud[1])
+        scratch = int(ud[6])
+        t = _doubles(d + 8 * time_w, 1)[0]
+        x = _doubles(words[qpos_w], n)
+        v = _doubles(words[qvel_w], n)
+        current = _doubles(words[act_w], n)
+        qfp = _doubles(words[qfp_w], n)
+        for k in range(n):
+            p = ud[header + k * N_PARAMS:header + (k + 1) * N_PARAMS]
+            qfp[k] += passive_force(p, ud, k, t, x[k], v[k])
+            ud[scratch + 2 * k] = current_rate(p, ud, k, t, x[k], v[k], current[k])
+            ud[scratch + 2 * k + 1] = drive_gain(p, current[k])
+
+    @cfunc(types.float64(types.int64, types.int64, types.int32))
+    def act_dyn(m, d, actuator):
+        ud, ok = userdata_of(m, d)
+        return ud[int(ud[6]) + 2 * actuator] if ok else 0.0
+
+    @cfunc(types.float64(types.int64, types.int64, types.int32))
+    def act_gain(m, d, actuator):
+        ud, ok = userdata_of(m, d)
+        return ud[int(ud[6]) + 2 * actuator + 1] if ok else 0.0
+
+    return act_dyn, act_gain, passive
+
+
+def install() -> None:
+    """Install the point-machine callbacks in this process (idempotent). Other models are left untouched."""
+    import mujoco
+
+    act_dyn, act_gain, passive = _callbacks()
+    mujoco.set_mjcb_act_dyn(act_dyn.ctypes)
+    mujoco.set_mjcb_act_gain(act_gain.ctypes)
+    mujoco.set_mjcb_passive(passive.ctypes)
+
+
+# ----------------------------------------------------------------------------------- reference integration
+
+
+@njit(cache=True)
+def reference_rk4(p, ud, machine, mass, dt, n_steps, stride):
+    """Plain RK4 of the same equations for one machine, no MuJoCo (for tests and convergence studies).
+
+    Args:
+        p: (N_PARAMS,) parameters.
+        ud: userdata holding the machine's tables.
+        machine: the machine's index in ``ud``.
+        mass: rod mass plus armature, kg.
+        dt: step, s.
+        n_steps: steps.
+        stride: record every ``stride`` steps.
+
+    Returns:
+        (n_steps // stride, 3) rows [x, v, I], row j at time j * stride * dt.
+    """
+    out = np.empty((n_steps // stride, 3))
+    x, v, i = 0.0, 0.0, 0.0
+    t = 0.0
+    for step in range(n_steps):
+        if step % stride == 0 and step // stride < out.shape[0]:
+            out[step // stride, 0], out[step // stride, 1], out[step // stride, 2] = x, v, i
+        k1x, k1v, k1i = v, (passive_force(p, ud, machine, t, x, v) + drive_gain(p, i) * i) / mass, \
+            current_rate(p, ud, machine, t, x, v, i)
+        th = t + 0.5 * dt
+        x2, v2, i2 = x + 0.5 * dt * k1x, v + 0.5 * dt * k1v, i + 0.5 * dt * k1i
+        k2x, k2v, k2i = v2, (passive_force(p, ud, machine, th, x2, v2) + drive_gain(p, i2) * i2) / mass, \
+            current_rate(p, ud, machine, th, x2, v2, i2)
+        x3, v3, i3 = x + 0.5 * dt * k2x, v + 0.5 * dt * k2v, i + 0.5 * dt * k2i
+        k3x, k3v, k3i = v3, (passive_force(p, ud, machine, th, x3, v3) + drive_gain(p, i3) * i3) / mass, \
+            current_rate(p, ud, machine, th, x3, v3, i3)
+        x4, v4, i4 = x + dt * k3x, v + dt * k3v, i + dt * k3i
+        k4x, k4v, k4i = v4, (passive_force(p, ud, machine, t + dt, x4, v4) + drive_gain(p, i4) * i4) / mass, \
+            current_rate(p, ud, machine, t + dt, x4, v4, i4)
+        x += dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        v += dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        i += dt / 6.0 * (k1i + 2 * k2i + 2 * k3i + k4i)
+        t += dt
+    return out

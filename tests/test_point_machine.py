@@ -1,0 +1,225 @@
+"""Point machine: the native callback against a plain integration, the motor against analytic answers, artefacts,
+class signatures against the paper, stall, features on hand-made curves, and the coarse-step convergence."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from dtsim.dataset import chronological_splits
+from dtsim.seeding import run_rng
+from generators import point_machine as pm
+from generators import point_machine_physics as ph
+from generators.point_machine_features import FEATURE_NAMES, detect_phases, features, smooth
+
+QUIET = dataclasses.replace(pm.PAPER, artefacts=pm.PAPER.artefacts.all_off())
+NORMAL = {"kind": "none", "blurred": False, "severity": 0.0}
+
+
+def _machine(cfg=QUIET, run_index=0, condition=None, **overrides):
+    """A drawn machine with its parameters replaced by ``overrides`` (native parameter names)."""
+    gen = pm.Generator(cfg)
+    mach, meta = gen._draw_curve(run_index, run_rng(0, run_index))
+    if condition is not None:
+        mach = pm.build_machine(cfg, meta["machine"], condition, meta["artefacts"], mach.tables, meta["ambient_c"])
+    for name, value in overrides.items():
+        mach.params[ph.P[name]] = value
+    return mach
+
+
+def test_native_callback_matches_plain_rk4_of_the_same_equations():
+    mach = _machine(pm.PAPER, run_index=3)  # artefacts on: supply sag, contact noise and vibration tables in play
+    cycle = pm.simulate(pm.PAPER, [mach])[0]
+    ud = ph.pack_userdata(mach.params[None], mach.tables[None], 1e-3)
+    n = cycle.time.size
+    ref = ph.reference_rk4(mach.params, ud, 0, mach.armature_kg + mach.mass_kg, 1e-4, n * 10, 10)
+    np.testing.assert_allclose(cycle.current, ref[:n, 2], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(cycle.position, ref[:n, 0], rtol=1e-6, atol=1e-12)
+
+
+def test_locked_rotor_current_reaches_u_over_r():
+    mach = _machine(wall_x_m=1e-7)  # rod blocked at the start
+    cycle = pm.simulate(QUIET, [mach])[0]
+    r = mach.params[ph.P["resistance_ohm"]]
+    expected = mach.params[ph.P["supply_v"]] / r
+    k = int(0.2 * QUIET.record_rate_hz)  # 55 electrical time constants in, before the 0.3 s stall cut-off
+    assert abs(cycle.current[k] - expected) / expected < 1e-3
+    assert cycle.termination == {"status": "truncated", "reason": "stall"}
+
+
+def test_running_speed_reaches_the_back_emf_balance():
+    constant = 10.0  # N*m everywhere along a long stroke
+    mach = _machine(stroke_m=1.0, **{f"anchor_t_{i}": constant for i in range(ph.N_ANCHORS)},
+                    coulomb_nm=0.0, static_nm=0.0, viscous_nms=0.0)
+    cfg = dataclasses.replace(QUIET, max_duration_s=2.0)
+    cycle = pm.simulate(cfg, [mach])[0]
+    p = mach.params
+    i, v = cycle.current[-1], cycle.speed[-1]
+    omega = v * p[ph.P["motor_per_rod"]]
+    sat = p[ph.P["saturation_current_a"]]
+    phi = sat / p[ph.P["rated_current_a"]] * math.tanh(i / sat)
+    # Torque balance: K_t phi(I) I n eta / rho = T / rho; voltage balance: U = R I + K_e phi(I) omega.
+    assert abs(p[ph.P["kt"]] * phi * i * p[ph.P["drive_gain"]] - constant * p[ph.P["inv_rho"]]) < 1e-3 * constant * \
+        p[ph.P["inv_rho"]]
+    assert abs(p[ph.P["supply_v"]] - p[ph.P["resistance_ohm"]] * i - p[ph.P["ke"]] * phi * omega) < 1e-3 * 160
+
+
+def test_obstruction_at_the_stall_threshold_stalls_and_below_does_not():
+    gen = pm.Generator(QUIET)
+    c3 = next(i for i in range(gen.n_runs) if gen.class_of(i) == 2)
+    _, meta = gen._draw_curve(c3, run_rng(0, c3))
+    results = {}
+    for peak in (QUIET.classes.stall_nm, 55.0):
+        condition = dict(meta["condition"], obstruction_nm=peak)
+        mach = _machine(run_index=c3, condition=condition)
+        results[peak] = pm.simulate(QUIET, [mach])[0].termination
+    assert results[QUIET.classes.stall_nm] == {"status": "truncated", "reason": "stall"}
+    assert results[55.0] == {"status": "completed"}
+
+
+def test_batch_of_machines_equals_machines_alone():
+    gen = pm.Generator(pm.TINY)
+    together = gen.run_batch([0, 1, 2], [run_rng(4, i) for i in range(3)])
+    for i, run in enumerate(together):
+        alone = gen.run(i, run_rng(4, i))
+        np.testing.assert_array_equal(run.channels, alone.channels)
+        np.testing.assert_array_equal(run.extras["features"], alone.extras["features"])
+
+
+def _one_record(artefacts: pm.ArtefactConfig, run_index: int = 1):
+    cfg = dataclasses.replace(pm.PAPER, artefacts=artefacts)
+    return pm.Generator(cfg).run(run_index, run_rng(9, run_index))
+
+
+@pytest.mark.parametrize("name", ["emi", "sags", "temperature", "vibration", "supply", "sensor"])
+def test_each_artefact_changes_the_curve_as_specified_and_off_leaves_it(name):
+    off = pm.PAPER.artefacts.all_off()
+    forced = dataclasses.replace(off, vibration_share=1.0, remote_share=1.0, sag_depth=(0.1, 0.1))
+    base = _one_record(forced)
+    np.testing.assert_array_equal(base.channels, _one_record(forced).channels)  # off: nothing of it remains
+    on = _one_record(dataclasses.replace(forced, **{name: True}))
+    n = min(base.time.size, on.time.size)
+    diff_i = on.channels[:n, 2] - base.channels[:n, 2]
+    diff_u = on.channels[:n, 1] - base.channels[:n, 1]
+    assert np.abs(diff_i).max() > 0 or np.abs(diff_u).max() > 0 or base.time.size != on.time.size
+    dt = 1e-3
+    if name == "emi":
+        spectrum = np.abs(np.fft.rfft(diff_i))
+        freqs = np.fft.rfftfreq(n, dt)
+        for f in (50.0, 100.0, 150.0):
+            assert spectrum[np.argmin(np.abs(freqs - f))] > 20 * np.median(spectrum)
+    elif name == "sags":
+        ratio = on.channels[:n, 1] / np.where(base.channels[:n, 1] > 0, base.channels[:n, 1], np.nan)
+        assert 0.85 < np.nanmin(ratio) < 0.95  # a 10 % dip (5-12 % in the paper)
+    elif name == "temperature":
+        assert on.params["physics"]["ra_ohm"] != base.params["physics"]["ra_ohm"]
+    elif name == "vibration":
+        spectrum = np.abs(np.fft.rfft(diff_i[: int(1.0 / dt)]))
+        freqs = np.fft.rfftfreq(int(1.0 / dt), dt)
+        band = (freqs >= 20) & (freqs <= 80)
+        assert spectrum[band].sum() > spectrum[~band].sum()
+    elif name == "supply":
+        assert np.abs(diff_u).max() > 0.02 * 160
+    elif name == "sensor":
+        step = 250.0 / (2**12 - 1)
+        volts = on.channels[:, 1]
+        assert np.allclose(volts / step, np.round(volts / step), atol=1e-6)  # on the 12-bit grid
+        outliers = np.mean(np.abs(diff_i) > 5.0)
+        assert 0.0005 < outliers < 0.02
+
+
+def _sample(n_per_class=8, seed=2):
+    counts = (n_per_class,) * 5
+    cfg = dataclasses.replace(pm.PAPER, class_counts=counts, machines=(dataclasses.replace(pm.SP_6M, share=1.0),))
+    gen = pm.Generator(cfg)
+    runs = gen.run_batch(list(range(gen.n_runs)), [run_rng(seed, i) for i in range(gen.n_runs)])
+    by_class = {k: [r for r in runs if r.class_id == k] for k in range(5)}
+    return by_class
+
+
+def _median(runs, name):
+    return float(np.median([r.extras["features"][FEATURE_NAMES.index(name)] for r in runs]))
+
+
+def test_class_signatures_fall_in_the_papers_ranges():
+    runs = _sample()
+    c1_peak = _median(runs[0], "P_peak")
+    assert 480 <= c1_peak <= 560  # paper: C1 peak 480-560 W
+    assert 250 <= _median(runs[0], "P_mean") <= 380  # paper: about 300 W steady
+    assert 4.5 <= _median(runs[0], "T_total") <= 5.5  # paper: about 5.0 s
+    assert 620 <= _median(runs[1], "P_peak") <= 740  # paper: C2 620-740 W
+    assert _median(runs[1], "T_total") > _median(runs[0], "T_total")  # and longer
+    # C3: the obstruction spike. The paper reports 750-900 W; the rotating masses carry part of the brief spikes here,
+    # so peaks reach ~600-800 W (data card): checked as clearly above the C1 peak and at most the paper's top.
+    after_inrush = [float(np.max(smooth(r.channels[:, 0], 1e-3)[300:])) for r in runs[2]]
+    assert 1.15 * c1_peak < np.median(after_inrush) < 1000
+    c4_peak = _median(runs[3], "P_peak")
+    assert 420 <= c4_peak <= 500 and c4_peak < c1_peak  # paper: C4 lower peak, about 460 W
+    assert _median(runs[4], "P_lock") > 1.1 * _median(runs[0], "P_lock")  # paper: C5 raised Phase IV
+    slopes = [np.polyfit(*_phase3(r), 1)[0] for r in runs[4]]
+    assert np.median(slopes) > 0  # paper: C5 rising Phase III
+
+
+def _phase3(run):
+    start, end = int(run.extras["phases"][2]), int(run.extras["phases"][3])
+    return run.time[start:end], run.channels[start:end, 0]
+
+
+def test_features_and_phases_of_a_hand_made_curve():
+    dt = 1e-3
+    t = np.arange(0.0, 6.0, dt)
+    power = np.where(t < 5.0, 300.0, 0.0)
+    head = t < 1.6
+    power[head] = np.interp(t[head], [0, 0.05, 0.06, 1.0, 1.3, 1.6], [3000, 3000, 400, 400, 520, 300])
+    power[(t >= 4.4) & (t < 5.0)] = 380.0
+    phases = detect_phases(power, dt) * dt
+    np.testing.assert_allclose(phases, [0.0, 1.0, 1.6, 4.4, 5.0], atol=0.08)
+    f = dict(zip(FEATURE_NAMES, features(power, dt), strict=True))
+    assert abs(f["P_peak"] - 520) < 10 and abs(f["P_mean"] - 300) < 5 and abs(f["P_lock"] - 380) < 15
+    assert abs(f["T_total"] - 5.0) < 0.01 and abs(f["Slope_rise"] - 400) < 20
+    exact_energy = 3000 * 0.05 + 400 * 0.94 + 0.5 * (400 + 520) * 0.3 + 0.5 * (520 + 300) * 0.3 + 300 * 2.8 + 380 * 0.6
+    assert abs(f["E_total"] - exact_energy) / exact_energy < 0.01
+
+
+def test_coarse_step_of_the_degradation_cycles_changes_features_by_less_than_0_1_percent():
+    gen = pm.Generator(pm.PAPER)
+    for run_index, wear in ((0, 0.0), (7, 0.8)):
+        _, meta = gen._draw_curve(run_index, run_rng(3, run_index))
+        values = []
+        for dt in (1e-4, pm.PAPER_DEGRADATION.physics_dt_s):
+            cfg = dataclasses.replace(pm.PAPER_DEGRADATION, physics_dt_s=dt)
+            _, tables = pm.draw_artefacts(run_rng(3, 99), cfg, 9001, 1e-3)
+            mach = pm.build_machine(cfg, meta["machine"], NORMAL, meta["artefacts"], tables, meta["ambient_c"], wear)
+            cycle = pm.simulate(cfg, [mach])[0]
+            values.append(features(cycle.voltage * cycle.current, 1e-3))
+        fine, coarse = values
+        assert np.max(np.abs(coarse - fine) / np.abs(fine)) < 1e-3
+
+
+def test_degradation_sequence_rises_and_is_labelled_at_the_threshold():
+    gen = pm.Generator(pm.TINY_DEGRADATION)
+    run = gen.run(0, run_rng(0, 0))
+    names = [c.name for c in gen.channels]
+    indicator = run.channels[:, names.index("degradation_indicator")]
+    wear = run.channels[:, names.index("wear")]
+    assert np.corrcoef(indicator, wear)[0, 1] > 0.8
+    crossing = np.flatnonzero(indicator >= 0.74)
+    if crossing.size:
+        assert run.fault["onset_index"] == crossing[0] and (run.step_class[crossing[0]:] == 1).all()
+        assert (run.step_class[:crossing[0]] == 0).all()
+
+
+def test_paper_class_counts_and_chronological_split():
+    gen = pm.Generator(pm.PAPER)
+    classes = np.array([gen.class_of(i) for i in range(gen.n_runs)])
+    assert np.bincount(classes).tolist() == [2000, 900, 500, 800, 800]
+    assert np.bincount(classes[:500], minlength=5).tolist() == [200, 90, 50, 80, 80]  # interleaved in time
+    splits = np.array(chronological_splits(gen.n_runs, pm.PAPER.split_fractions))
+    idx = {s: np.flatnonzero(splits == s) for s in ("train", "valid", "test")}
+    assert idx["train"].max() < idx["valid"].min() and idx["valid"].max() < idx["test"].min()
+    assert [v.size for v in idx.values()] == [3500, 750, 750]
+    stamps = [gen._timestamp(i, run_rng(0, i)) for i in (0, 1, 2, 4999)]
+    assert stamps == sorted(stamps)
