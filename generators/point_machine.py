@@ -593,7 +593,6 @@ def simulate(cfg: Config, machines: list[Machine]) -> list[Cycle]:
     opened_at = np.full(n, np.inf)
     still_since = np.full(n, np.inf)
     stalled = np.zeros(n, dtype=bool)
-    tail = int(round(cfg.tail_s * cfg.record_rate_hz))
     last = n_max - 1
     for j in range(n_max):
         t = j * table_dt
@@ -611,24 +610,51 @@ def simulate(cfg: Config, machines: list[Machine]) -> list[Cycle]:
             last = j
             break
         mujoco.mj_step(model, data, nstep=stride)
+    return [_cycle(cfg, mach, rec[:last + 1, :, k], opened_at[k], bool(stalled[k]))
+            for k, mach in enumerate(machines)]
+
+
+def simulate_native(cfg: Config, machines: list[Machine]) -> list[Cycle]:
+    """The same cycles as ``simulate``, by the numba RK4 kernel of the same equations (no MuJoCo).
+
+    The bulk path of the degradation sequences (mujoco.md section 9); tests check both paths agree.
+    """
+    table_dt = 1.0 / cfg.record_rate_hz
+    stride = int(round(1.0 / (cfg.record_rate_hz * cfg.physics_dt_s)))
+    n_max = int(round(cfg.max_duration_s * cfg.record_rate_hz)) + 1
     out = []
-    time = np.arange(last + 1) * table_dt
-    for k, mach in enumerate(machines):
-        end = min(last, int(round(opened_at[k] * cfg.record_rate_hz)) + tail) if np.isfinite(opened_at[k]) else last
-        x, v, current = rec[:end + 1, 0, k], rec[:end + 1, 1, k], rec[:end + 1, 2, k]
-        closed = (x < stroke[k]) & (time[:end + 1] < opened_at[k])
-        supply = mach.supply_v * np.interp(time[:end + 1], np.arange(n_table) * table_dt, mach.tables[0])
-        voltage = np.where(closed, supply, 0.0)
-        if stalled[k]:
-            termination = {"status": "truncated", "reason": "stall"}
-        elif not np.isfinite(opened_at[k]):
-            termination = {"status": "truncated", "reason": "timeout"}
-        else:
-            termination = {"status": "completed"}
-        crossings = [float(time[np.argmax(x >= xe)]) if (x >= xe).any() else float("nan") for xe in mach.phase_x_m]
-        true = np.array([0.0, *crossings, float(opened_at[k]) if np.isfinite(opened_at[k]) else float("nan")])
-        out.append(Cycle(time[:end + 1].copy(), x.copy(), v.copy(), current.copy(), voltage, termination, true))
+    for mach in machines:
+        params = mach.params.copy()
+        ud = ph.pack_userdata(params[None], mach.tables[None], table_dt)
+        rec, n, opened_at, stalled = ph.integrate_cycle(params, ud, 0, mach.mass_kg + mach.armature_kg,
+                                                        cfg.physics_dt_s, stride, n_max, cfg.stall_timeout_s,
+                                                        cfg.tail_s)
+        out.append(_cycle(cfg, mach, rec[:n], opened_at, stalled))
     return out
+
+
+def _cycle(cfg: Config, mach: Machine, rec: np.ndarray, opened_at: float, stalled: bool) -> Cycle:
+    """A recorded cycle from (n, 3) rows [x, v, I]: the voltage seen by the motor, termination, true phase times."""
+    table_dt = 1.0 / cfg.record_rate_hz
+    tail = int(round(cfg.tail_s * cfg.record_rate_hz))
+    last = rec.shape[0] - 1
+    end = min(last, int(round(opened_at * cfg.record_rate_hz)) + tail) if np.isfinite(opened_at) else last
+    time = np.arange(end + 1) * table_dt
+    x, v, current = rec[:end + 1, 0].copy(), rec[:end + 1, 1].copy(), rec[:end + 1, 2].copy()
+    stroke = mach.params[ph.P["stroke_m"]]
+    closed = (x < stroke) & (time < opened_at)
+    n_table = mach.tables.shape[1]
+    supply = mach.supply_v * np.interp(time, np.arange(n_table) * table_dt, mach.tables[0])
+    voltage = np.where(closed, supply, 0.0)
+    if stalled:
+        termination = {"status": "truncated", "reason": "stall"}
+    elif not np.isfinite(opened_at):
+        termination = {"status": "truncated", "reason": "timeout"}
+    else:
+        termination = {"status": "completed"}
+    crossings = [float(time[np.argmax(x >= xe)]) if (x >= xe).any() else float("nan") for xe in mach.phase_x_m]
+    true = np.array([0.0, *crossings, float(opened_at) if np.isfinite(opened_at) else float("nan")])
+    return Cycle(time, x, v, current, voltage, termination, true)
 
 
 def measure(rng_draws: dict, cfg: Config, cycle: Cycle) -> tuple[np.ndarray, np.ndarray]:
@@ -815,7 +841,8 @@ class Generator:
                 sensors = {**draw_measurement(rng, cfg), **scalars}
                 drawn.append((build_machine(cfg, cycle_machine, normal, scalars, tables, ambient, wear[k]), sensors,
                               ambient))
-            for (_, sensors, ambient), cycle in zip(drawn, simulate(cfg, [m for m, _, _ in drawn]), strict=True):
+            cycles = simulate_native(cfg, [m for m, _, _ in drawn])
+            for (_, sensors, ambient), cycle in zip(drawn, cycles, strict=True):
                 voltage, current = measure(sensors, cfg, cycle)
                 dt = 1.0 / cfg.record_rate_hz
                 feats = features(voltage * current, dt)

@@ -326,3 +326,68 @@ def reference_rk4(p, ud, machine, mass, dt, n_steps, stride):
         i += dt / 6.0 * (k1i + 2 * k2i + 2 * k3i + k4i)
         t += dt
     return out
+
+
+@njit(cache=True)
+def integrate_cycle(p, ud, machine, mass, dt, stride, n_max, stall_timeout_s, tail_s):
+    """One switching cycle by plain RK4 of the same equations, with the control circuit of ``simulate``.
+
+    The bulk degradation cycles use this numba kernel instead of MuJoCo (the split suggested in mujoco.md section 9);
+    ``tests/test_point_machine.py`` checks it against the MuJoCo callback path.
+
+    Args:
+        p: (N_PARAMS,) parameters (``power_off`` is set here on a stall).
+        ud: userdata holding the machine's tables.
+        machine: the machine's index in ``ud``.
+        mass: rod mass plus armature, kg.
+        dt: physics step, s.
+        stride: physics steps per recorded sample.
+        n_max: most samples to record.
+        stall_timeout_s: the circuit is cut after this long without motion.
+        tail_s: recording goes on this long after the circuit opens.
+
+    Returns:
+        (rec, n_samples, opened_at_s, stalled): rec (n_max, 3) rows [x, v, I] every stride * dt.
+    """
+    rec = np.zeros((n_max, 3))
+    x, v, i = 0.0, 0.0, 0.0
+    t = 0.0
+    sample_dt = stride * dt
+    opened_at = np.inf
+    still_since = np.inf
+    stalled = False
+    n = n_max
+    for j in range(n_max):
+        tj = j * sample_dt
+        rec[j, 0], rec[j, 1], rec[j, 2] = x, v, i
+        is_open = x >= p[_STROKE_M] or stalled
+        if is_open and opened_at == np.inf:
+            opened_at = tj
+        if abs(v) > 1e-4 or is_open:
+            still_since = np.inf
+        elif still_since == np.inf:
+            still_since = tj
+        if not stalled and tj - still_since >= stall_timeout_s:
+            stalled = True
+            p[_POWER_OFF] = 1.0
+        if tj >= opened_at + tail_s:
+            n = j + 1
+            break
+        for _ in range(stride):
+            k1x, k1v, k1i = v, (passive_force(p, ud, machine, t, x, v) + drive_gain(p, i) * i) / mass, \
+                current_rate(p, ud, machine, t, x, v, i)
+            th = t + 0.5 * dt
+            x2, v2, i2 = x + 0.5 * dt * k1x, v + 0.5 * dt * k1v, i + 0.5 * dt * k1i
+            k2x, k2v, k2i = v2, (passive_force(p, ud, machine, th, x2, v2) + drive_gain(p, i2) * i2) / mass, \
+                current_rate(p, ud, machine, th, x2, v2, i2)
+            x3, v3, i3 = x + 0.5 * dt * k2x, v + 0.5 * dt * k2v, i + 0.5 * dt * k2i
+            k3x, k3v, k3i = v3, (passive_force(p, ud, machine, th, x3, v3) + drive_gain(p, i3) * i3) / mass, \
+                current_rate(p, ud, machine, th, x3, v3, i3)
+            x4, v4, i4 = x + dt * k3x, v + dt * k3v, i + dt * k3i
+            k4x, k4v, k4i = v4, (passive_force(p, ud, machine, t + dt, x4, v4) + drive_gain(p, i4) * i4) / mass, \
+                current_rate(p, ud, machine, t + dt, x4, v4, i4)
+            x += dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+            v += dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+            i += dt / 6.0 * (k1i + 2 * k2i + 2 * k3i + k4i)
+            t += dt
+    return rec, n, opened_at, stalled

@@ -223,3 +223,13 @@ def test_paper_class_counts_and_chronological_split():
     assert [v.size for v in idx.values()] == [3500, 750, 750]
     stamps = [gen._timestamp(i, run_rng(0, i)) for i in (0, 1, 2, 4999)]
     assert stamps == sorted(stamps)
+
+
+def test_numba_kernel_of_the_degradation_cycles_equals_the_mujoco_path():
+    machines = [_machine(pm.PAPER, run_index=i) for i in (0, 2)]  # a normal record and an obstruction
+    stalled = _machine(wall_x_m=0.02)
+    for mujoco_cycle, native_cycle in zip(pm.simulate(pm.PAPER, [*machines, stalled]),
+                                          pm.simulate_native(pm.PAPER, [*machines, stalled]), strict=True):
+        assert mujoco_cycle.termination == native_cycle.termination
+        np.testing.assert_allclose(native_cycle.current, mujoco_cycle.current, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(native_cycle.position, mujoco_cycle.position, rtol=1e-9, atol=1e-12)
