@@ -288,6 +288,24 @@ def install() -> None:
 
 
 @njit(cache=True)
+def _rates(p, ud, machine, mass, t, x, v, i):
+    return v, (passive_force(p, ud, machine, t, x, v) + drive_gain(p, i) * i) / mass, \
+        current_rate(p, ud, machine, t, x, v, i)
+
+
+@njit(cache=True)
+def rk4_step(p, ud, machine, mass, t, x, v, i, dt):
+    """One classical RK4 step of (x, v, I) with the callbacks' equations; MuJoCo's RK4 takes the same stages."""
+    k1x, k1v, k1i = _rates(p, ud, machine, mass, t, x, v, i)
+    th = t + 0.5 * dt
+    k2x, k2v, k2i = _rates(p, ud, machine, mass, th, x + 0.5 * dt * k1x, v + 0.5 * dt * k1v, i + 0.5 * dt * k1i)
+    k3x, k3v, k3i = _rates(p, ud, machine, mass, th, x + 0.5 * dt * k2x, v + 0.5 * dt * k2v, i + 0.5 * dt * k2i)
+    k4x, k4v, k4i = _rates(p, ud, machine, mass, t + dt, x + dt * k3x, v + dt * k3v, i + dt * k3i)
+    return (x + dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x), v + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v),
+            i + dt / 6.0 * (k1i + 2 * k2i + 2 * k3i + k4i))
+
+
+@njit(cache=True)
 def reference_rk4(p, ud, machine, mass, dt, n_steps, stride):
     """Plain RK4 of the same equations for one machine, no MuJoCo (for tests and convergence studies).
 
@@ -309,21 +327,7 @@ def reference_rk4(p, ud, machine, mass, dt, n_steps, stride):
     for step in range(n_steps):
         if step % stride == 0 and step // stride < out.shape[0]:
             out[step // stride, 0], out[step // stride, 1], out[step // stride, 2] = x, v, i
-        k1x, k1v, k1i = v, (passive_force(p, ud, machine, t, x, v) + drive_gain(p, i) * i) / mass, \
-            current_rate(p, ud, machine, t, x, v, i)
-        th = t + 0.5 * dt
-        x2, v2, i2 = x + 0.5 * dt * k1x, v + 0.5 * dt * k1v, i + 0.5 * dt * k1i
-        k2x, k2v, k2i = v2, (passive_force(p, ud, machine, th, x2, v2) + drive_gain(p, i2) * i2) / mass, \
-            current_rate(p, ud, machine, th, x2, v2, i2)
-        x3, v3, i3 = x + 0.5 * dt * k2x, v + 0.5 * dt * k2v, i + 0.5 * dt * k2i
-        k3x, k3v, k3i = v3, (passive_force(p, ud, machine, th, x3, v3) + drive_gain(p, i3) * i3) / mass, \
-            current_rate(p, ud, machine, th, x3, v3, i3)
-        x4, v4, i4 = x + dt * k3x, v + dt * k3v, i + dt * k3i
-        k4x, k4v, k4i = v4, (passive_force(p, ud, machine, t + dt, x4, v4) + drive_gain(p, i4) * i4) / mass, \
-            current_rate(p, ud, machine, t + dt, x4, v4, i4)
-        x += dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
-        v += dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        i += dt / 6.0 * (k1i + 2 * k2i + 2 * k3i + k4i)
+        x, v, i = rk4_step(p, ud, machine, mass, t, x, v, i, dt)
         t += dt
     return out
 
@@ -374,20 +378,6 @@ def integrate_cycle(p, ud, machine, mass, dt, stride, n_max, stall_timeout_s, ta
             n = j + 1
             break
         for _ in range(stride):
-            k1x, k1v, k1i = v, (passive_force(p, ud, machine, t, x, v) + drive_gain(p, i) * i) / mass, \
-                current_rate(p, ud, machine, t, x, v, i)
-            th = t + 0.5 * dt
-            x2, v2, i2 = x + 0.5 * dt * k1x, v + 0.5 * dt * k1v, i + 0.5 * dt * k1i
-            k2x, k2v, k2i = v2, (passive_force(p, ud, machine, th, x2, v2) + drive_gain(p, i2) * i2) / mass, \
-                current_rate(p, ud, machine, th, x2, v2, i2)
-            x3, v3, i3 = x + 0.5 * dt * k2x, v + 0.5 * dt * k2v, i + 0.5 * dt * k2i
-            k3x, k3v, k3i = v3, (passive_force(p, ud, machine, th, x3, v3) + drive_gain(p, i3) * i3) / mass, \
-                current_rate(p, ud, machine, th, x3, v3, i3)
-            x4, v4, i4 = x + dt * k3x, v + dt * k3v, i + dt * k3i
-            k4x, k4v, k4i = v4, (passive_force(p, ud, machine, t + dt, x4, v4) + drive_gain(p, i4) * i4) / mass, \
-                current_rate(p, ud, machine, t + dt, x4, v4, i4)
-            x += dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
-            v += dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-            i += dt / 6.0 * (k1i + 2 * k2i + 2 * k3i + k4i)
+            x, v, i = rk4_step(p, ud, machine, mass, t, x, v, i, dt)
             t += dt
     return rec, n, opened_at, stalled
