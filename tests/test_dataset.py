@@ -40,9 +40,11 @@ def _assert_same_arrays(a: Path, b: Path) -> None:
             np.testing.assert_array_equal(u, v)
 
 
-def test_one_and_two_workers_give_identical_arrays(tiny_datasets, tmp_path):
-    one = generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, workers=1, progress=False)
-    _assert_same_arrays(one, tiny_datasets[SYSTEM])
+@pytest.mark.parametrize("system", sorted(REGISTRY))
+def test_one_and_two_workers_give_identical_arrays(tiny_datasets, tmp_path, system):
+    config = preset(load_system(REGISTRY, system), "tiny")
+    one = generate(REGISTRY, system, config, tmp_path, root_seed=7, workers=1, progress=False)
+    _assert_same_arrays(one, tiny_datasets[system])
 
 
 def test_splits_are_stratified_disjoint_and_non_empty():
