@@ -151,11 +151,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results/point_machine_data"))
     args = parser.parse_args(argv)
     report, parts = {}, ["# Point-machine datasets: signatures beside the paper\n"]
+
+    def complete(name: str) -> bool:
+        path = args.data / name / "manifest.json"
+        return path.exists() and json.loads(path.read_text()).get("complete") is True
+
     for name in ("point_machine", "point_machine_b"):
-        if (args.data / name / "manifest.json").exists():
+        if complete(name):
             report[name] = curve_report(args.data / name, args.out)
             parts.append(report[name]["markdown"])
-    if (args.data / "point_machine_degradation" / "manifest.json").exists():
+    if complete("point_machine_degradation"):
         report["point_machine_degradation"] = degradation_report(args.data / "point_machine_degradation", args.out)
         parts.append(report["point_machine_degradation"]["markdown"])
     if not report:
