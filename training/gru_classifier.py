@@ -256,6 +256,16 @@ def train_model(cfg: Config, sets: dict[str, tuple[torch.Tensor, torch.Tensor]],
 # ------------------------------------------------------------------------------------------------ study
 
 
+def _location_accuracy(matrix: np.ndarray, classes: list[dict]) -> float:
+    """Accuracy when only the faulty joint counts (nominal, or which joint locked), whatever the onset instant."""
+    group = [str(c["fault"].get("joint", "none")) for c in classes]
+    names = sorted(set(group))
+    index = np.array([names.index(g) for g in group])
+    collapsed = np.zeros((len(names), len(names)))
+    np.add.at(collapsed, (index[:, None].repeat(len(group), 1), index[None, :].repeat(len(group), 0)), matrix)
+    return float(np.trace(collapsed) / max(1.0, collapsed.sum()))
+
+
 def run_study(cfg: Config, windows: Windows, header: dict, progress: bool = True) -> dict:
     """Train and evaluate one model under one split protocol; write metrics, figures and checkpoint."""
     out = Path(cfg.out) / f"{cfg.model}-{cfg.split}-split"
@@ -290,6 +300,8 @@ def run_study(cfg: Config, windows: Windows, header: dict, progress: bool = True
     result = {
         "model": cfg.model, "split": cfg.split, "metrics": metrics, "paper": PAPER[cfg.model],
         "per_class": {k: v for k, v in report.items() if k in names},
+        "confusion_matrix": matrix.tolist(),
+        "fault_location_accuracy": _location_accuracy(matrix, classes),
         "windows": {k: int(v.size) for k, v in index.items()},
         "runs": {k: int(np.unique(windows.run[v]).size) for k, v in index.items()},
         "epochs_run": len(history["train_loss"]), "best_epoch": best_epoch, "train_seconds": train_seconds,
@@ -326,6 +338,7 @@ def write_summary(out: Path) -> Path:
             f"| {m['model'].upper()} | {m['split']} | {m['metrics']['accuracy']:.4f} | {m['metrics']['macro_f1']:.4f} "
             f"| {m['metrics']['weighted_f1']:.4f} | {paper['accuracy']:.4f} | "
             f"{'–' if paper['macro_f1'] is None else format(paper['macro_f1'], '.4f')} "
+            f"| {m.get('fault_location_accuracy', float('nan')):.4f} "
             f"| {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']} | {m['epochs_run']} "
             f"({m['best_epoch']}) | {m['train_seconds'] / 60:.1f} |"
         )
@@ -333,9 +346,11 @@ def write_summary(out: Path) -> Path:
         "# TX60 fault classifier: ours beside the paper's\n\n"
         "The paper (tx60_gru.txt, Table 2 and section 5.4) split windows with a stratified 80/20 split, i.e. like our "
         "`window` protocol; `run` keeps every window of a run on one side.\n\n"
-        "| model | split | accuracy | macro-F1 | weighted-F1 | paper accuracy | paper macro-F1 "
+        "| model | split | accuracy | macro-F1 | weighted-F1 | paper accuracy | paper macro-F1 | faulty-joint accuracy "
         "| windows train/valid/test | epochs (best) | training min |\n"
-        "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+        "Faulty-joint accuracy counts a window as right when the locked joint (or nominal) is right, whatever the "
+        "onset instant.\n"
     )
     (out / "summary.md").write_text(text)
     return out / "summary.md"
