@@ -186,15 +186,19 @@ def test_features_and_phases_of_a_hand_made_curve():
 
 def test_coarse_step_of_the_degradation_cycles_changes_features_by_less_than_0_1_percent():
     gen = pm.Generator(pm.PAPER)
-    for run_index, wear in ((0, 0.0), (7, 0.8)):
+    for run_index, wear in ((0, 0.0), (7, 0.8), (11, 0.4), (20, 1.0)):
         _, meta = gen._draw_curve(run_index, run_rng(3, run_index))
-        values = []
+        values, phases = [], None
         for dt in (1e-4, pm.PAPER_DEGRADATION.physics_dt_s):
             cfg = dataclasses.replace(pm.PAPER_DEGRADATION, physics_dt_s=dt)
             _, tables = pm.draw_artefacts(run_rng(3, 99), cfg, 9001, 1e-3)
             mach = pm.build_machine(cfg, meta["machine"], NORMAL, meta["artefacts"], tables, meta["ambient_c"], wear)
-            cycle = pm.simulate(cfg, [mach])[0]
-            values.append(features(cycle.voltage * cycle.current, 1e-3))
+            cycle = (pm.simulate if dt == 1e-4 else pm.simulate_native)(cfg, [mach])[0]
+            power = cycle.voltage * cycle.current
+            # The integration error, measured with the reference's phase boundaries: the detector is discrete and
+            # can move a weak boundary by many samples for any tiny change of the curve (data card).
+            phases = detect_phases(power, 1e-3) if phases is None else phases
+            values.append(features(power, 1e-3, phases))
         fine, coarse = values
         assert np.max(np.abs(coarse - fine) / np.abs(fine)) < 1e-3
 
