@@ -38,7 +38,6 @@ SYSTEM = "point_machine"
 MJCF = Path(__file__).resolve().parent.parent / "assets" / "mjcf" / "point_machine" / "point_machine.xml"
 CLASS_NAMES = ("C1_normal", "C2_friction", "C3_obstruction", "C4_electrical", "C5_misadjustment")
 FAULT_KINDS = ("none", "increased_friction", "obstruction", "electrical_degradation", "misadjustment")
-PHASES = ("I", "II", "III", "IV")
 
 
 @dataclass(frozen=True)

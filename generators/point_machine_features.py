@@ -26,7 +26,6 @@ from scipy.stats import kurtosis, skew
 FEATURE_NAMES = ("P_peak", "P_mean", "P_std", "T_total", "T_unlock", "T_run", "E_total", "E_phase2", "Skew", "Kurt",
                  "Slope_rise", "P_lock")
 FEATURE_UNITS = ("W", "W", "W", "s", "s", "s", "J", "J", "1", "1", "W/s", "W")
-PHASE_NAMES = ("start", "I_II", "II_III", "III_IV", "end")
 
 
 def smooth(power: np.ndarray, dt: float, window_s: float = 0.03) -> np.ndarray:
