@@ -26,16 +26,28 @@ def flux_factor(current: float, rated_current: float, saturation_current: float)
 
 @njit(cache=True, fastmath=False)
 def series_motor_current_rate(voltage: float, current: float, omega: float, resistance: float, inductance: float,
-                              ke: float, rated_current: float, saturation_current: float) -> float:
-    """dI/dt in A/s of a series motor (Eq. 5 with the series flux): (U - R I - K_e phi(I) omega) / L."""
-    phi = flux_factor(current, rated_current, saturation_current)
+                              ke: float, phi: float) -> float:
+    """dI/dt in A/s of a series motor (Eq. 5 with the series flux): (U - R I - K_e phi omega) / L.
+
+    ``phi`` is ``flux_factor(current, ...)``, passed in so that callers computing the torque too evaluate it once.
+    """
     return (voltage - resistance * current - ke * phi * omega) / inductance
 
 
 @njit(cache=True, fastmath=False)
-def series_motor_torque(current: float, kt: float, rated_current: float, saturation_current: float) -> float:
-    """Electromagnetic torque in N*m: K_t phi(I) I."""
-    return kt * flux_factor(current, rated_current, saturation_current) * current
+def series_motor_torque(current: float, kt: float, phi: float) -> float:
+    """Electromagnetic torque in N*m: K_t phi I (``phi`` from ``flux_factor``)."""
+    return kt * phi * current
+
+
+@njit(cache=True, fastmath=False)
+def smooth_sign(z: float) -> float:
+    """tanh(z), returning +-1 directly where tanh rounds to +-1 in double precision anyway (|z| > 20)."""
+    if z > 20.0:
+        return 1.0
+    if z < -20.0:
+        return -1.0
+    return math.tanh(z)
 
 
 @njit(cache=True, fastmath=False)
@@ -45,8 +57,10 @@ def stribeck_torque(omega: float, coulomb: float, static: float, stribeck_speed:
 
     ``sgn`` is regularised as tanh(w / smoothing_speed) so the force is smooth at rest (explicit RK4 friendly).
     """
-    shape = coulomb + (static - coulomb) * math.exp(-(omega / stribeck_speed) ** 2)
-    return shape * math.tanh(omega / smoothing_speed) + viscous * omega
+    ratio_sq = (omega / stribeck_speed) ** 2
+    # Past ~7 Stribeck speeds exp(-ratio^2) < 1e-21: the static hump no longer changes T_c in double precision.
+    shape = coulomb + (static - coulomb) * math.exp(-ratio_sq) if ratio_sq < 50.0 else coulomb
+    return shape * smooth_sign(omega / smoothing_speed) + viscous * omega
 
 
 def copper_resistance(r20_ohm: float, temperature_c: float) -> float:

@@ -23,7 +23,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from dtsim import native
-from dtsim.dcmotor import series_motor_current_rate, series_motor_torque, stribeck_torque
+from dtsim.dcmotor import flux_factor, series_motor_current_rate, series_motor_torque, smooth_sign, stribeck_torque
 
 MAGIC = 1520.154  # userdata[0]: this model is a point-machine model (1,520 mm gauge, 154 mm stroke)
 HEADER = 8  # [MAGIC, n_machines, n_params, n_table, table_dt, table_start, scratch_start, 0]
@@ -107,24 +107,6 @@ def pack_userdata(params: np.ndarray, tables: np.ndarray, table_dt: float) -> np
 
 
 @njit(cache=True)
-def table_value(ud, machine, table, t):
-    """Linear interpolation of table ``table`` of ``machine`` at time t (held at the ends)."""
-    n_table = int(ud[3])
-    pos = t / ud[4]
-    if pos <= 0.0:
-        pos = 0.0
-    top = n_table - 1.0
-    if pos >= top:
-        pos = top
-    i = int(pos)
-    if i >= n_table - 1:
-        i = n_table - 2
-    frac = pos - i
-    base = int(ud[5]) + (machine * N_TABLES + table) * n_table
-    return ud[base + i] * (1.0 - frac) + ud[base + i + 1] * frac
-
-
-@njit(cache=True)
 def load_torque(p, x):
     """Load torque of the switching mechanism at rod position x, N*m at the output shaft (>= 0)."""
     xs = p[_ANCHOR_X_0:_ANCHOR_X_0 + N_ANCHORS]
@@ -151,39 +133,26 @@ def load_torque(p, x):
 
 
 @njit(cache=True)
-def current_rate(p, ud, machine, t, x, v, current):
-    """dI/dt, A/s: Eq. 5 with the series field; an open circuit (end of throw or power cut) decays the current."""
-    if x >= p[_STROKE_M] or p[_POWER_OFF] > 0.5:
-        return -current / p[_OPEN_TAU_S]
-    supply = p[_SUPPLY_V] * table_value(ud, machine, 0, t)
-    resistance = p[_RESISTANCE_OHM]
-    if p[_HAS_CONTACT] > 0.5:
-        resistance += table_value(ud, machine, 2, t)
-    omega = v * p[_MOTOR_PER_ROD]
-    return series_motor_current_rate(supply, current, omega, resistance, p[_INDUCTANCE_H], p[_KE],
-                                     p[_RATED_CURRENT_A], p[_SATURATION_CURRENT_A])
+def machine_terms(p, ud, machine, t, x, v, current):
+    """Rod force (N, all but the motor's), dI/dt (A/s) and actuator gain (N/A) of one machine, in one pass.
 
-
-@njit(cache=True)
-def drive_gain(p, current):
-    """Rod force per ampere, N/A: K_t phi(I) n eta / rho (the actuator gain)."""
-    torque = series_motor_torque(current, p[_KT], p[_RATED_CURRENT_A], p[_SATURATION_CURRENT_A])
-    if current == 0.0:
-        return p[_KT] * p[_DRIVE_GAIN]
-    return torque / current * p[_DRIVE_GAIN]
-
-
-@njit(cache=True)
-def passive_force(p, ud, machine, t, x, v):
-    """Every force on the rod except the motor's, N: load, rail-chair friction, train vibration, end stops."""
+    Eq. 5 with the series flux for the current (an open circuit, at the end of the throw or after a power cut,
+    decays it), the load profile, rail-chair friction (Eq. 7), train vibration and end stops for the force, and
+    K_t phi(I) n eta / rho for the gain. Time tables are linearly interpolated (held at the ends); the table position
+    and the flux are computed once, since this runs for every machine in every RK4 stage.
+    """
+    n_table = int(ud[3])
+    pos = min(max(t / ud[4], 0.0), n_table - 1.0)
+    i = min(int(pos), n_table - 2)
+    frac = pos - i
+    base = int(ud[5]) + machine * N_TABLES * n_table + i
     inv_rho = p[_INV_RHO]
-    sgn = math.tanh(v / p[_SPEED_SMOOTHING])
+    sgn = smooth_sign(v / p[_SPEED_SMOOTHING])
     force = -load_torque(p, x) * inv_rho * sgn
-    omega_out = v * inv_rho
-    force -= inv_rho * stribeck_torque(omega_out, p[_COULOMB_NM], p[_STATIC_NM], p[_STRIBECK_SPEED],
+    force -= inv_rho * stribeck_torque(v * inv_rho, p[_COULOMB_NM], p[_STATIC_NM], p[_STRIBECK_SPEED],
                                        p[_VISCOUS_NMS], p[_SPEED_SMOOTHING] * inv_rho)
     if p[_HAS_VIBRATION] > 0.5:
-        force += table_value(ud, machine, 1, t)
+        force += ud[base + n_table] * (1.0 - frac) + ud[base + n_table + 1] * frac
     k, c = p[_STOP_STIFFNESS], p[_STOP_DAMPING]
     stroke = p[_STROKE_M]
     if x > stroke:
@@ -193,7 +162,18 @@ def passive_force(p, ud, machine, t, x, v):
     wall = p[_WALL_X_M]
     if x > wall:
         force -= k * (x - wall) + c * v
-    return force
+    phi = flux_factor(current, p[_RATED_CURRENT_A], p[_SATURATION_CURRENT_A])
+    gain = series_motor_torque(1.0, p[_KT], phi) * p[_DRIVE_GAIN]  # K_t phi(I) n eta / rho: rod force per ampere
+    if x >= stroke or p[_POWER_OFF] > 0.5:
+        rate = -current / p[_OPEN_TAU_S]
+    else:
+        supply = p[_SUPPLY_V] * (ud[base] * (1.0 - frac) + ud[base + 1] * frac)
+        resistance = p[_RESISTANCE_OHM]
+        if p[_HAS_CONTACT] > 0.5:
+            resistance += ud[base + 2 * n_table] * (1.0 - frac) + ud[base + 2 * n_table + 1] * frac
+        rate = series_motor_current_rate(supply, current, v * p[_MOTOR_PER_ROD], resistance, p[_INDUCTANCE_H],
+                                         p[_KE], phi)
+    return force, rate, gain
 
 
 # ------------------------------------------------------------------------------------------- native callbacks
@@ -256,10 +236,11 @@ def _callbacks():
         current = _doubles(words[act_w], n)
         qfp = _doubles(words[qfp_w], n)
         for k in range(n):
-            p = ud[header + k * N_PARAMS:header + (k + 1) * N_PARAMS]
-            qfp[k] += passive_force(p, ud, k, t, x[k], v[k])
-            ud[scratch + 2 * k] = current_rate(p, ud, k, t, x[k], v[k], current[k])
-            ud[scratch + 2 * k + 1] = drive_gain(p, current[k])
+            force, rate, gain = machine_terms(ud[header + k * N_PARAMS:header + (k + 1) * N_PARAMS], ud, k, t, x[k],
+                                              v[k], current[k])
+            qfp[k] += force
+            ud[scratch + 2 * k] = rate
+            ud[scratch + 2 * k + 1] = gain
 
     @cfunc(types.float64(types.int64, types.int64, types.int32))
     def act_dyn(m, d, actuator):
@@ -289,8 +270,8 @@ def install() -> None:
 
 @njit(cache=True)
 def _rates(p, ud, machine, mass, t, x, v, i):
-    return v, (passive_force(p, ud, machine, t, x, v) + drive_gain(p, i) * i) / mass, \
-        current_rate(p, ud, machine, t, x, v, i)
+    force, rate, gain = machine_terms(p, ud, machine, t, x, v, i)
+    return v, (force + gain * i) / mass, rate
 
 
 @njit(cache=True)
