@@ -33,6 +33,20 @@ def check_interval(name: str, pair: tuple[float, float], low: float | None = Non
         raise ValueError(f"{name}={pair!r}: min must not exceed max")
 
 
+def check_fractions(name: str, fractions: tuple[float, ...], n: int = 3) -> None:
+    """Raise ``ValueError`` unless ``fractions`` holds ``n`` non-negative numbers summing to 1."""
+    if len(fractions) != n or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-9:
+        raise ValueError(f"{name}={fractions!r} must be {n} non-negative numbers summing to 1")
+
+
+def check_record_rate(name: str, rate_hz: float, physics_dt_s: float) -> None:
+    """Raise ``ValueError`` unless the recording rate is a whole divisor of the physics rate."""
+    check_range(name, rate_hz, 1e-9, 1.0 / physics_dt_s)
+    stride = 1.0 / (rate_hz * physics_dt_s)
+    if abs(stride - round(stride)) > 1e-9:
+        raise ValueError(f"{name}={rate_hz!r} must divide the physics rate {1.0 / physics_dt_s:g} Hz")
+
+
 def to_dict(config: Any) -> dict[str, Any]:
     """Convert a (nested) config dataclass to a JSON-compatible dict (tuples become lists)."""
     return json.loads(json.dumps(dataclasses.asdict(config)))

@@ -28,7 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from dtsim.config import check_interval, check_range
+from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
 from dtsim.dcmotor import copper_resistance
 from dtsim.run import Channel, ClassInfo, Run
 from generators import point_machine_physics as ph
@@ -263,13 +263,9 @@ class Config:
         if len(self.class_counts) != 5 or min(self.class_counts) < 0 or sum(self.class_counts) < 1:
             raise ValueError(f"class_counts={self.class_counts!r} must be 5 non-negative counts, not all zero")
         check_range("runs_per_shard", self.runs_per_shard, 1, 100_000)
-        if min(self.split_fractions) < 0 or abs(sum(self.split_fractions) - 1.0) > 1e-9:
-            raise ValueError(f"split_fractions={self.split_fractions!r} must be 3 numbers summing to 1")
+        check_fractions("split_fractions", self.split_fractions)
         check_range("physics_dt_s", self.physics_dt_s, 1e-5, 2e-3)
-        check_range("record_rate_hz", self.record_rate_hz, 10.0, 1.0 / self.physics_dt_s)
-        stride = 1.0 / (self.record_rate_hz * self.physics_dt_s)
-        if abs(stride - round(stride)) > 1e-9:
-            raise ValueError(f"record_rate_hz={self.record_rate_hz!r} must divide the physics rate")
+        check_record_rate("record_rate_hz", self.record_rate_hz, self.physics_dt_s)
         check_range("max_duration_s", self.max_duration_s, 1.0, 60.0)
         check_range("tail_s", self.tail_s, 0.0, 1.0)
         check_range("stall_timeout_s", self.stall_timeout_s, 0.01, 10.0)

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from dtsim.config import check_interval, check_range
+from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
 from dtsim.kinematics import OPWParameters, opw_ik
 from dtsim.run import Channel, ClassInfo, Run
 from dtsim.seeding import run_rng
@@ -111,16 +111,10 @@ class Config:
         """Validate every field."""
         check_range("runs_per_class", self.runs_per_class, 1, 100_000)
         check_range("runs_per_shard", self.runs_per_shard, 1, 100_000)
-        if (len(self.split_fractions) != 3 or min(self.split_fractions) < 0
-                or abs(sum(self.split_fractions) - 1.0) > 1e-9):
-            raise ValueError(f"split_fractions={self.split_fractions!r} must be 3 numbers summing to 1")
+        check_fractions("split_fractions", self.split_fractions)
         check_range("duration_s", self.duration_s, 0.1, 60.0)
         check_range("physics_dt_s", self.physics_dt_s, 1e-4, 0.002)
-        check_range("record_rate_hz", self.record_rate_hz, 1.0, 1.0 / self.physics_dt_s)
-        stride = 1.0 / (self.record_rate_hz * self.physics_dt_s)
-        if abs(stride - round(stride)) > 1e-9:
-            raise ValueError(f"record_rate_hz={self.record_rate_hz!r} must divide the physics rate "
-                             f"{1.0 / self.physics_dt_s:g} Hz")
+        check_record_rate("record_rate_hz", self.record_rate_hz, self.physics_dt_s)
         check_range("settle_s", self.settle_s, 0.0, 10.0)
         if not self.onset_times_s:
             raise ValueError("onset_times_s must not be empty")
