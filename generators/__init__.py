@@ -7,4 +7,6 @@ Each module defines ``SYSTEM``, ``Config``, ``PRESETS`` and ``Generator`` (see `
 REGISTRY: dict[str, str] = {
     "staubli_tx60": "generators.staubli_tx60",
     "point_machine": "generators.point_machine",
+    "armpi_fpv": "generators.armpi_fpv",
+    "armpi_real": "generators.armpi_real",
 }
