@@ -1,0 +1,337 @@
+"""LSTM digital twin with RPU: window geometry, standardisation, RPU replacement, thresholds, metrics, CLI smoke."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dtsim.run import Channel, ClassInfo, Run
+from dtsim.shards import ShardHeader, sha256_file, shard_paths, validate_dataset, write_shard
+from training import lstm_twin as lt
+from training import rpu
+
+DT = 0.1
+INPUTS = [f"{kind}_{k}" for kind in ("position", "voltage", "temperature") for k in range(1, 7)]
+
+
+# ------------------------------------------------------------------------------------------- tiny datasets
+
+
+def _channels() -> list[Channel]:
+    units = {"position": "servo units (0-1000)", "voltage": "mV", "temperature": "degC"}
+    extra = [Channel("temperature_true_6", "degC", "unquantised", "model", "temperature_true")]
+    return extra + [Channel(n, units[n.split("_")[0]], n, "model", n.split("_")[0]) for n in INPUTS]
+
+
+def _session(rng: np.random.Generator, n: int, offset: float = 0.0, faults: list[tuple[int, int]] = ()) -> tuple:
+    """(channels (n, 19) float32, step_class (n,)) of a smooth synthetic session with Eq.-1-like bumps."""
+    k = np.arange(n)
+    phase = rng.uniform(0, 6)
+    pos = 500 + 300 * np.sin(k[:, None] / 15.0 + phase + np.arange(6))
+    volt = 7400 + offset - 0.2 * np.abs(np.gradient(pos, axis=0)) + rng.normal(0, 5, (n, 6))
+    temp = 35 + 2 * np.sin(k[:, None] / 80.0 + phase) + 0.5 * np.arange(6)
+    labels = np.zeros(n, np.int16)
+    for start, length in faults:
+        s = np.arange(length)
+        temp[start:start + length, 5] += 6 * (1 - np.exp(-s / 5.0)) * np.exp(-np.maximum(0, s - length / 2) / 4)
+        labels[start:start + length] = 1
+    channels = np.concatenate([temp[:, 5:6], pos, volt, temp], axis=1).astype(np.float32)
+    return channels, labels
+
+
+def _write_dataset(root: Path, system: str, runs: list[Run], splits: list[str]) -> Path:
+    classes = (ClassInfo(0, "normal", {"kind": "none"}), ClassInfo(1, "motor6_fault", {"kind": "eq1", "joint": "6"}))
+    header = ShardHeader(system=system, config_json="{}", root_seed=1, n_shards=1, dt=DT, channels=tuple(_channels()),
+                         classes=classes, default_inputs=tuple(INPUTS), mjcf_xml="<mujoco/>",
+                         versions={"dtsim": "test"})
+    root.mkdir(parents=True)
+    path = root / "shard_00000.h5"
+    write_shard(path, header, 0, runs, {r.run_index: s for r, s in zip(runs, splits, strict=True)})
+    steps: dict[str, int] = {}
+    for r in runs:
+        for c, m in zip(*np.unique(r.step_class, return_counts=True), strict=True):
+            steps[str(c)] = steps.get(str(c), 0) + int(m)
+    manifest = {"schema": "dtsim.manifest", "schema_version": 1, "system": system, "dataset": root.name,
+                "config": {}, "root_seed": 1, "n_runs": len(runs), "n_shards": 1, "versions": {}, "complete": True,
+                "shards": [{"shard_index": 0, "file": path.name, "sha256": sha256_file(path), "n_runs": len(runs),
+                            "first_run": 0, "last_run": len(runs) - 1,
+                            "label_counts": {"runs": {}, "steps": steps}}]}
+    (root / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    assert validate_dataset(root) == []
+    return root
+
+
+def _fault(labels: np.ndarray, kind: str, events: list[tuple[int, int]] | None) -> dict:
+    if not labels.any():
+        return {"kind": "none"}
+    onset = int(np.flatnonzero(labels)[0])
+    out = {"kind": kind, "joint": "6", "onset_index": onset, "onset_time": onset * DT}
+    if events is not None:
+        out["events"] = [{"onset_index": s, "n_samples": n} for s, n in events]
+    return out
+
+
+def make_sim(root: Path, n_steps: int = 260) -> Path:
+    """6 chronological sessions: 4 train, 1 valid, 1 test (two faults); test voltages offset by +1000 mV."""
+    rng = np.random.default_rng(0)
+    runs, splits = [], ["train"] * 4 + ["valid", "test"]
+    for i, split in enumerate(splits):
+        events = [(80, 30), (180, 25)] if split == "test" else []
+        x, y = _session(rng, n_steps, 1000.0 if split == "test" else 0.0, events)
+        runs.append(Run(i, np.arange(n_steps) * DT, x, y, int(y.any()), _fault(y, "eq1", events)))
+    return _write_dataset(root / "armpi_fpv", "armpi_fpv", runs, splits)
+
+
+def make_real(root: Path) -> Path:
+    """5 normal runs, 2 motor-6 fault runs, 1 run with another motor's fault, 1 run too short for a window."""
+    rng = np.random.default_rng(1)
+    runs = []
+    specs = [("normal", 220, [])] * 5 + [("m6", 200, [(70, 30)]), ("m6", 180, [(60, 40)]), ("other", 150, []),
+                                          ("normal", 30, [])]
+    for i, (kind, n, events) in enumerate(specs):
+        x, y = _session(rng, n, 0.0, events)
+        motor = np.zeros((n, 6), np.int8)
+        motor[:, 5] = y
+        if kind == "other":
+            motor[40:60, 2] = 1
+        params = {"folder": f"rec_{i}", "description": kind, "normal": kind == "normal", "motor6_fault": kind == "m6",
+                  "activity": "pick_and_place"}
+        runs.append(Run(i, np.arange(n) * DT, x, y, int(y.any()), _fault(y, "labelled", None), params=params,
+                        extras={"motor_labels": motor, "time_s": np.arange(n) * DT * 1.01}))
+    return _write_dataset(root / "armpi_real", "armpi_real", runs, ["train"] * len(runs))
+
+
+# ------------------------------------------------------------------------------------------------- windows
+
+
+def test_windows_are_t_minus_39_to_10_predicting_t_minus_9_to_t():
+    n = 50
+    x = np.arange(n, dtype=float)[:, None] * np.array([1.0, 10.0])
+    inputs, targets, last = rpu.make_windows(x, x[:, 1], 30, 10)
+    assert last.tolist() == list(range(39, 50)) and inputs.shape == (11, 30, 2) and targets.shape == (11, 10)
+    for t, xin, y in zip(last, inputs, targets, strict=True):
+        np.testing.assert_array_equal(xin[:, 0], np.arange(t - 39, t - 9))  # t-39 ... t-10
+        np.testing.assert_array_equal(y, 10.0 * np.arange(t - 9, t + 1))  # t-9 ... t
+    assert rpu.window_last_points(39).size == 0 and rpu.window_last_points(40).tolist() == [39]
+
+
+def test_window_set_never_crosses_runs():
+    cfg = lt.Config()
+    runs = [lt.RunSeries(i, "train", np.full((n, 3), float(i), np.float32), np.zeros(n, bool), [], {})
+            for i, n in enumerate([45, 39, 60])]
+    scaler = lt.Standardiser(np.zeros(3), np.ones(3), [0, 1, 2])
+    ws = lt.WindowSet(runs, scaler, 2, cfg)
+    assert len(ws) == (45 - 39) + 0 + (60 - 39)
+    xb, yb = ws.batch(torch.arange(len(ws)))
+    for xw, yw in zip(xb, yb, strict=True):  # every window holds one run's constant value only
+        assert torch.unique(torch.cat([xw.flatten(), yw])).numel() == 1
+
+
+# ------------------------------------------------------------------------------------------------------- RPU
+
+
+def test_rpu_replaces_exactly_t_minus_14_to_t_minus_10_of_the_target_column():
+    x = np.arange(60 * 3, dtype=float).reshape(60, 3)
+    predicted = np.full(60, np.nan)
+    predicted[39:] = 1000.0 + np.arange(39, 60)
+    out = rpu.rpu_replace(x, predicted, t=55, column=2)
+    changed = np.argwhere(out != x)
+    assert changed.tolist() == [[s, 2] for s in range(41, 46)]  # t-14 ... t-10 of column 2, nothing else
+    np.testing.assert_array_equal(out[41:46, 2], 1000.0 + np.arange(41, 46))
+    assert np.array_equal(x, np.arange(60 * 3, dtype=float).reshape(60, 3))  # not in place by default
+    early = rpu.rpu_replace(x, predicted, t=50, column=2)  # rows 36..40: 36-38 have no prediction yet
+    assert np.argwhere(early != x).tolist() == [[39, 2], [40, 2]]
+    assert np.array_equal(rpu.rpu_replace(x, predicted, t=5, column=2), x)
+    same = rpu.rpu_replace(x, predicted, t=59, column=1, inplace=True)
+    assert same is x and x[45:50, 1].tolist() == (1000.0 + np.arange(45, 50)).tolist()
+
+
+def _persistence(windows: np.ndarray) -> np.ndarray:
+    """Fake twin: predicts the mean of the last 5 input temperatures (column 2) for all 10 points."""
+    return np.repeat(windows[:, -5:, 2].mean(axis=1, keepdims=True), 10, axis=1)
+
+
+def _naive_rpu(x, truth, column, threshold):
+    work, n = x.astype(float).copy(), x.shape[0]
+    pred, alarm = np.full(n, np.nan), np.zeros(n, bool)
+    for t in range(39, n):
+        pred[t] = _persistence(work[None, t - 39:t - 9])[0, -1]
+        if abs(pred[t] - truth[t]) > threshold:
+            alarm[t] = True
+            for s in range(t - 14, t - 9):
+                if s >= 39:
+                    work[s, column] = pred[s]
+    return pred, alarm
+
+
+def test_rpu_detection_equals_a_naive_recursive_loop_and_keeps_alarming_through_a_fault():
+    n = 200
+    rng = np.random.default_rng(3)
+    temp = 30.0 + 0.01 * np.arange(n) + rng.normal(0, 0.05, n)
+    temp[100:160] += 5.0  # a step fault of 60 samples
+    x = np.stack([rng.normal(size=n), rng.normal(size=n), temp], axis=1)
+    pred_r, alarm_r = rpu.detect_run(x, temp, 2, 1.0, _persistence, lambda v: v, rpu=True)
+    pred_p, alarm_p = rpu.detect_run(x, temp, 2, 1.0, _persistence, lambda v: v, rpu=False)
+    naive_pred, naive_alarm = _naive_rpu(x, temp, 2, 1.0)
+    np.testing.assert_allclose(pred_r, naive_pred, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(alarm_r, naive_alarm)
+    assert np.isnan(pred_r[:39]).all() and not alarm_r[:39].any()
+    # Without RPU the contaminated inputs catch up after ~10 samples; with RPU the replaced inputs hold the twin down.
+    assert alarm_p[100:160].sum() < 20 and alarm_r[100:160].sum() == 60
+    assert np.array_equal(x[:, 2], temp)  # the caller's inputs are never modified
+
+
+# ---------------------------------------------------------------------------------------- threshold, metrics
+
+
+def test_threshold_rules():
+    res = np.array([0.5, -2.2, 1.0])
+    assert rpu.threshold_from_residuals(res, "max")["used"] == pytest.approx(2.2)
+    ceil = rpu.threshold_from_residuals(res, "max_ceil", margin=0.5)
+    assert (ceil["raw_max"], ceil["rule_value"], ceil["used"]) == (pytest.approx(2.2), 3.0, 3.5)
+    assert rpu.threshold_from_residuals(np.array([2.0]), "max_ceil")["used"] == 2.0
+    assert rpu.threshold_from_residuals(res, "quantile:0.5")["used"] == pytest.approx(1.0)
+    for bad in ("mean", "quantile:0", "quantile:1.5", "quantile:x"):
+        with pytest.raises(ValueError, match="threshold_rule"):
+            rpu.threshold_from_residuals(res, bad)
+    with pytest.raises(ValueError, match="threshold_rule"):
+        lt.Config(threshold_rule="quantile:2")
+    assert lt.Config().threshold_rule == "max_ceil"
+
+
+def test_detection_metrics_event_recall_and_delay_on_a_hand_made_sequence():
+    label = np.zeros(100, bool)
+    label[50:60] = label[70:75] = label[90:95] = True
+    alarm = np.zeros(100, bool)
+    alarm[[53, 54, 55, 71, 20]] = True  # event 1 at delay 3, event 2 at delay 1, event 3 missed, one false alarm
+    m = rpu.detection_metrics(label[39:], alarm[39:])
+    assert (m["tp"], m["fp"], m["fn"], m["tn"]) == (4, 0, 16, 41)  # the alarm at 20 is before the first window
+    assert m["precision"] == 1.0 and m["recall"] == pytest.approx(0.2) and m["f1"] == pytest.approx(1 / 3)
+    events = rpu.label_events(label.astype(np.int16))
+    assert events == [(50, 60), (70, 75), (90, 95)]
+    ev = rpu.event_metrics(events + [(2, 10)], alarm, scored_from=39)
+    assert (ev["n_events"], ev["n_detected"], ev["n_unscorable"], ev["delays"]) == (3, 2, 1, [3, 1])
+    pooled = rpu.summarise_events([ev, rpu.event_metrics([(0, 50)], np.ones(100, bool), 39)], dt=0.1)
+    assert pooled["event_recall"] == pytest.approx(0.75) and pooled["delay_max_samples"] == 3
+    assert pooled["delay_mean_s"] == pytest.approx(0.1 * 4 / 3)
+    assert lt.fault_events({"kind": "eq1", "events": [{"onset_index": 9, "n_samples": 4}]}, label) == [(9, 13)]
+    stall = {"kind": "stall", "events": [{"onset_index": 50, "n_samples": 4}, {"onset_index": 55, "n_samples": 3}]}
+    assert lt.fault_events(stall, label.astype(np.int16)) == [(50, 55), (55, 60)]  # labels outlast n_samples
+    assert lt.fault_events({"kind": "none"}, label.astype(np.int16)) == events
+
+
+def test_model_has_the_paper_sizes():
+    model = lt.LSTMTwin()
+    assert (model.lstm.input_size, model.lstm.hidden_size, model.lstm.num_layers) == (18, 256, 3)
+    assert model.lstm.dropout == pytest.approx(0.2) and model.head.out_features == 10
+    assert model(torch.zeros(5, 30, 18)).shape == (5, 10)
+    cfg = lt.Config()
+    assert (cfg.learning_rate, cfg.max_epochs, cfg.batch_size, cfg.input_len, cfg.pred_len) == (1e-4, 100, 64, 30, 10)
+
+
+# ------------------------------------------------------------------------------------------------ end to end
+
+
+TINY = ["--max-epochs", "2", "--set", "hidden=8", "--set", "layers=2", "--no-progress", "--seed", "3"]
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lstm_twin")
+    sim, real = make_sim(root), make_real(root)
+    out = root / "results"
+    code = lt.main(["--data", str(sim), "--real", str(real), "--out", str(out), "--experiment", "all", *TINY])
+    return code, sim, real, out
+
+
+def test_main_writes_metrics_figures_checkpoints_and_summary(study):
+    code, sim, real, out = study
+    assert code == 0
+    m = json.loads((out / "sim" / "metrics.json").read_text())
+    assert m["training"]["epochs_run"] == 2 and m["quick"] is False
+    assert m["windows"] == {"train": 4 * 221, "valid": 221, "test": 221}
+    th = m["threshold"]
+    assert th["rule"] == "max_ceil" and th["used"] == float(np.ceil(th["raw_max"]))
+    for mode in ("plain", "rpu"):
+        s = m["detection"][mode]["samples"]
+        assert s["n"] == 221 and s["tp"] + s["fn"] == 55 and 0 <= s["f1"] <= 1
+        assert m["detection"][mode]["events"]["n_events"] == 2
+    assert m["paper_rpu"]["f1"] == 0.8894
+    for name in ("loss_curves", "residual_histogram", "confusion_plain", "confusion_rpu", "metrics_bar",
+                 "fault_event"):
+        assert (out / "sim" / f"{name}.png").stat().st_size > 5_000, name
+    r = json.loads((out / "real" / "metrics.json").read_text())
+    assert r["runs"] == {"normal": [0, 1, 2, 3, 4], "motor6_fault": [5, 6], "too_short": [8]}
+    assert [s["threshold_source"] for s in r["settings"]] == [
+        "held-out normal fold (3-fold CV by run)", "sim validation set", "real normal runs (all)"]
+    folds = r["settings"][0]["folds"]
+    assert sorted(sum(folds, [])) == [0, 1, 2, 3, 4] and len(folds) == 3
+    for info in r["settings"][0]["training"]:  # cross-validated by run: held-out runs never trained on
+        assert not set(info["train_runs"]) & set(info["held_out_runs"])
+    assert r["settings"][0]["per_run_f1"]["rpu"]["n"] == 6  # 2 faulty runs x 3 folds
+    assert r["settings"][1]["thresholds"][0] == th
+    assert r["linear_rpu_reference"] == {"f1_mean": 0.68, "f1_std": 0.25}
+    assert (out / "real" / "per_run_f1.png").exists() and (out / "real" / "fold_2" / "checkpoint.pt").exists()
+    summary = (out / "summary.md").read_text()
+    assert "| f1 |" in summary and "88.94 %" in summary and "0.68 +- 0.25" in summary and "QUICK" not in summary
+
+
+def test_standardisation_comes_from_the_training_runs_only(study):
+    _, sim, _, out = study
+    ck = torch.load(out / "sim" / "checkpoint.pt", weights_only=False)
+    runs, header = lt.load_runs(sim)
+    assert header["inputs"] == INPUTS and ck["inputs"] == INPUTS and ck["target_column"] == 17
+    train = np.concatenate([r.x for r in runs if r.split == "train"])
+    every = np.concatenate([r.x for r in runs])
+    np.testing.assert_allclose(ck["scaler_mean"], train.mean(axis=0), rtol=1e-5)
+    assert ck["scaler_fitted_on"] == [0, 1, 2, 3]
+    assert abs(ck["scaler_mean"][6] - every[:, 6].mean()) > 100  # test voltages are offset by 1000 mV
+    assert ck["threshold"]["used"] > 0 and ck["model"]["hidden"] == 8
+
+
+def test_from_checkpoint_reevaluates_without_training(study, tmp_path):
+    _, sim, _, out = study
+    before = json.loads((out / "sim" / "metrics.json").read_text())
+    assert lt.main(["--data", str(sim), "--out", str(out), "--experiment", "sim", "--from-checkpoint",
+                    *TINY]) == 0
+    after = json.loads((out / "sim" / "metrics.json").read_text())
+    assert after["threshold"] == before["threshold"] and after["detection"] == before["detection"]
+
+
+def test_quick_run_is_labelled(study, tmp_path):
+    _, sim, _, _ = study
+    assert lt.main(["--data", str(sim), "--out", str(tmp_path), "--experiment", "sim", "--quick",
+                    "--set", "quick_windows=100", *TINY]) == 0
+    m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    assert m["quick"] is True and m["training"]["train_windows"] == 100
+    assert "QUICK RUN" in (tmp_path / "summary.md").read_text()
+
+
+def test_missing_dataset_and_bad_options_exit_2(tmp_path, capsys, study):
+    _, sim, _, _ = study
+    assert lt.main(["--data", str(tmp_path / "none"), "--experiment", "sim"]) == 2
+    assert "make datasets" in capsys.readouterr().err
+    assert lt.main(["--data", str(sim), "--real", str(tmp_path / "none"), "--experiment", "all"]) == 2
+    assert lt.main(["--data", str(sim), "--set", "hiden=8"]) == 2
+    assert lt.main(["--data", str(sim), "--threshold-rule", "mean"]) == 2
+    assert lt.main(["--data", str(sim), "--out", str(tmp_path), "--experiment", "sim", "--from-checkpoint"]) == 2
+    assert not (tmp_path / "sim").exists()
+    assert len(shard_paths(sim)) == 1
+
+
+def test_sim_experiment_on_the_registered_armpi_fpv_tiny_preset(tiny_datasets, tmp_path):
+    data = tiny_datasets["armpi_fpv"]
+    assert lt.main(["--data", str(data), "--out", str(tmp_path), "--experiment", "sim", *TINY]) == 0
+    m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    runs, header = lt.load_runs(data)
+    assert m["inputs"] == header["default_inputs"] and len(m["inputs"]) == 18 and m["target"] == "temperature_6"
+    assert m["windows"]["test"] == sum(r.x.shape[0] - 39 for r in runs if r.split == "test")
+    n_events = sum(len(r.events) for r in runs if r.split == "test")
+    assert n_events > 0 and m["detection"]["rpu"]["events"]["n_events"] == n_events
+    assert m["detection"]["rpu"]["samples"]["tp"] + m["detection"]["rpu"]["samples"]["fn"] == sum(
+        int(r.label[39:].sum()) for r in runs if r.split == "test")
+    assert (tmp_path / "sim" / "fault_event.png").exists()

@@ -1,0 +1,292 @@
+"""Figures and the summary table of the LSTM digital-twin study (``training/lstm_twin.py``).
+
+PNG figures (matplotlib, Agg backend; confusion matrices through ``training.plots``) and ``summary.md``: our metrics
+beside the paper's (armpi_lstm_rpu.txt, section 5) and the public linear-regression RPU reference, which are only
+ever shown in their own labelled columns.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from training.plots import confusion_matrix_png  # noqa: E402
+
+METRICS = ("accuracy", "precision", "recall", "f1")
+MODES = {"plain": "without RPU", "rpu": "with RPU"}
+COLOURS = {"plain": "tab:orange", "rpu": "tab:blue"}
+
+
+def title(text: str, quick: bool) -> str:
+    """Figure title, marked when the run was a quick one."""
+    return f"[QUICK RUN] {text}" if quick else text
+
+
+def loss_curves_png(history: dict, best_epoch: int, path: Path, heading: str) -> None:
+    """Training and validation MSE (standardised temperature) per epoch, best epoch marked.
+
+    Args:
+        history: ``train_loss`` and ``valid_loss`` lists, one value per epoch.
+        best_epoch: the epoch whose weights were kept (1-based).
+        path: PNG file.
+        heading: figure title.
+    """
+    epochs = np.arange(1, len(history["train_loss"]) + 1)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.plot(epochs, history["train_loss"], marker="o", ms=3, label="train")
+    ax.plot(epochs, history["valid_loss"], marker="o", ms=3, label="validation")
+    if best_epoch:
+        ax.axvline(best_epoch, color="grey", linestyle=":", label=f"best epoch {best_epoch}")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (standardised temperature_6)")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.set_title(heading)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def residual_histogram_png(signed: np.ndarray, threshold: dict, path: Path, heading: str) -> None:
+    """Histogram of the validation residuals T6_hat(t) - T6(t) (degC) with +-epsilon_max and the raw maximum."""
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.hist(signed, bins=80, color="tab:blue", alpha=0.8)
+    for sign in (-1, 1):
+        ax.axvline(sign * threshold["used"], color="red", linestyle="--",
+                   label=f"epsilon_max = {threshold['used']:.2f} degC" if sign > 0 else None)
+        ax.axvline(sign * threshold["raw_max"], color="orange", linestyle=":",
+                   label=f"max |residual| = {threshold['raw_max']:.2f} degC" if sign > 0 else None)
+    ax.set_yscale("log")
+    ax.set_xlabel("validation residual of the last point, degC")
+    ax.set_ylabel("windows")
+    ax.set_title(heading)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def metric_bars_png(ours: dict, paper: dict | None, path: Path, heading: str) -> None:
+    """Accuracy, precision, recall and F1 with and without RPU, and the paper's values as separate bars.
+
+    Args:
+        ours: mode (``plain`` / ``rpu``) -> per-sample metrics dict.
+        paper: the paper's metrics with RPU, or None.
+        path: PNG file.
+        heading: figure title.
+    """
+    bars = [(MODES[m], ours[m], {"color": COLOURS[m]}) for m in ("plain", "rpu")]
+    if paper is not None:
+        bars.append(("paper (with RPU)", paper, {"hatch": "//", "color": "lightgrey", "edgecolor": "black"}))
+    width = 0.8 / len(bars)
+    x = np.arange(len(METRICS))
+    fig, ax = plt.subplots(figsize=(7.5, 4))
+    for i, (name, values, style) in enumerate(bars):
+        heights = [values[k] for k in METRICS]
+        rects = ax.bar(x + (i - (len(bars) - 1) / 2) * width, heights, width, label=name, **style)
+        ax.bar_label(rects, fmt="%.3f", fontsize=7, padding=1)
+    ax.set_xticks(x, METRICS)
+    ax.set_ylim(0, 1.25)
+    ax.set_ylabel("score (per sample)")
+    ax.legend(fontsize=8, loc="upper center", ncol=len(bars))
+    ax.set_title(heading)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _pick_event(results: list[dict]) -> tuple[dict, tuple[int, int]] | None:
+    """The event where RPU changes the most alarms (ties: the longest); None when there is no scored event."""
+    best, best_key = None, None
+    for r in results:
+        for start, stop in r["events"]:
+            if stop <= r["last"][0]:
+                continue
+            span = slice(start, stop)
+            gain = int(r["rpu"]["alarm_full"][span].sum()) - int(r["plain"]["alarm_full"][span].sum())
+            key = (gain, stop - start)
+            if best_key is None or key > best_key:
+                best, best_key = (r, (start, stop)), key
+    return best
+
+
+def fault_event_png(results: list[dict], threshold: float, dt: float, path: Path, heading: str) -> bool:
+    """Time plot of one fault event: measured and predicted T6 without and with RPU, threshold band, labels, alarms.
+
+    Args:
+        results: per-run detection results of ``lstm_twin.detect``.
+        threshold: epsilon_max, degC.
+        dt: sample interval, s.
+        path: PNG file.
+        heading: figure title.
+
+    Returns:
+        False (and no file) when no run has a scored fault event.
+    """
+    picked = _pick_event(results)
+    if picked is None:
+        return False
+    r, (start, stop) = picked
+    last = r["last"]
+    lo, hi = max(int(last[0]), start - 150), min(int(last[-1]) + 1, stop + 150)
+    sel = (last >= lo) & (last < hi)
+    t = last[sel] * dt
+    fig, (ax, ax_alarm) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True, gridspec_kw={"height_ratios": [4, 1]})
+    ax.axvspan(start * dt, (stop - 1) * dt, color="red", alpha=0.12, label="labelled fault")
+    ax.plot(t, r["truth"][sel], color="black", lw=1.2, label="measured T6")
+    ax.plot(t, r["plain"]["pred"][sel], color=COLOURS["plain"], lw=1.6, label="predicted T6, without RPU")
+    ax.plot(t, r["rpu"]["pred"][sel], color=COLOURS["rpu"], lw=1, label="predicted T6, with RPU")
+    ax.fill_between(t, r["rpu"]["pred"][sel] - threshold, r["rpu"]["pred"][sel] + threshold, color=COLOURS["rpu"],
+                    alpha=0.15, label=f"with-RPU prediction +- epsilon_max ({threshold:.2f} degC)")
+    ax.set_ylabel("temperature_6, degC")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"{heading}: run {r['run_index']}, fault steps {start}-{stop - 1}")
+    for row, (mode, colour) in enumerate(COLOURS.items()):
+        hits = t[r[mode]["alarm"][sel]]
+        ax_alarm.scatter(hits, np.full(hits.size, row), marker="|", color=colour, s=60)
+    ax_alarm.axvspan(start * dt, (stop - 1) * dt, color="red", alpha=0.12)
+    ax_alarm.set_yticks([0, 1], ["alarm, no RPU", "alarm, RPU"], fontsize=8)
+    ax_alarm.set_ylim(-0.7, 1.7)
+    ax_alarm.set_xlabel("time in run, s (sample index x dt)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def _confusions(out: Path, prefix: str, pooled: dict, heading: str) -> None:
+    for mode, words in MODES.items():
+        matrix = np.asarray(pooled[mode]["confusion_matrix"])
+        counts = f"TN {matrix[0, 0]} FP {matrix[0, 1]} FN {matrix[1, 0]} TP {matrix[1, 1]}"
+        confusion_matrix_png(matrix, ["normal", "fault"], out / f"{prefix}_{mode}.png",
+                             f"{heading}, {words}\n{counts}")
+
+
+def sim_figures(out: Path, metrics: dict, signed: np.ndarray, results: list[dict], threshold: float, dt: float,
+                quick: bool) -> None:
+    """Every figure of the simulated experiment into ``out``."""
+    info = metrics["training"]
+    loss_curves_png(info["history"], info["best_epoch"], out / "loss_curves.png", title("LSTM twin (sim)", quick))
+    residual_histogram_png(signed, metrics["threshold"], out / "residual_histogram.png",
+                           title("validation residuals (sim)", quick))
+    pooled = {m: {"confusion_matrix": metrics["detection"][m]["confusion_matrix"]} for m in MODES}
+    _confusions(out, "confusion", pooled, title("sim test set", quick))
+    metric_bars_png({m: metrics["detection"][m]["samples"] for m in MODES}, metrics["paper_rpu"],
+                    out / "metrics_bar.png", title("sim test set, per-sample metrics", quick))
+    fault_event_png(results, threshold, dt, out / "fault_event.png", title("sim test fault event", quick))
+
+
+def real_figures(out: Path, metrics: dict, fold0: list[dict], sim_results: list[dict] | None, threshold0: float,
+                 dt: float, quick: bool) -> None:
+    """Every figure of the real-robot experiment into ``out``."""
+    settings = metrics["settings"]
+    _confusions(out, "confusion_real_trained", settings[0]["pooled"],
+                title("real faulty runs, real-trained twins (all folds)", quick))
+    if len(settings) > 1:
+        _confusions(out, "confusion_sim_trained", settings[1]["pooled"],
+                    title("real faulty runs, sim-trained twin", quick))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    names = [f"{s['name']}\nepsilon: {s['threshold_source']}" for s in settings]
+    x = np.arange(len(settings))
+    for i, (mode, words) in enumerate(MODES.items()):
+        stats = [s["per_run_f1"][mode] for s in settings]
+        means = [st["f1_mean"] or 0.0 for st in stats]
+        stds = [st["f1_std"] or 0.0 for st in stats]
+        ax.bar(x + (i - 0.5) * 0.35, means, 0.35, yerr=stds, capsize=3, label=words, color=COLOURS[mode])
+    ref = metrics["linear_rpu_reference"]
+    ax.axhline(ref["f1_mean"], color="black", linestyle="--",
+               label=f"reference: linear-regression RPU, F1 {ref['f1_mean']:.2f} +- {ref['f1_std']:.2f}")
+    ax.axhspan(ref["f1_mean"] - ref["f1_std"], ref["f1_mean"] + ref["f1_std"], color="grey", alpha=0.15)
+    ax.set_xticks(x, names, fontsize=7)
+    ax.set_ylim(0, 1.3)
+    ax.set_ylabel("per-run F1, mean +- std")
+    ax.legend(fontsize=7)
+    ax.set_title(title("real robot, motor-6 fault runs", quick))
+    fig.tight_layout()
+    fig.savefig(out / "per_run_f1.png", dpi=110)
+    plt.close(fig)
+    fault_event_png(fold0, threshold0, dt, out / "fault_event_real_trained.png",
+                    title("real fault, real-trained twin (fold 0)", quick))
+    if sim_results is not None:
+        fault_event_png(sim_results, settings[1]["thresholds"][0]["used"], dt, out / "fault_event_sim_trained.png",
+                        title("real fault, sim-trained twin", quick))
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:.2f} %"
+
+
+def _num(value: float | None, fmt: str = ".1f") -> str:
+    return "–" if value is None else format(value, fmt)
+
+
+def write_summary(out: Path, paper: dict, reference: dict) -> Path:
+    """Write ``out/summary.md`` from ``out/sim/metrics.json`` and ``out/real/metrics.json`` (those present).
+
+    Args:
+        out: results folder.
+        paper: the paper's test metrics with RPU (shown in its own column).
+        reference: linear-regression RPU per-run F1 ``{"f1_mean", "f1_std"}`` (shown in its own column).
+
+    Returns:
+        The summary's path.
+    """
+    lines = ["# LSTM digital twin with Recursive Prediction Update: ours beside the paper's", ""]
+    sim_path, real_path = out / "sim" / "metrics.json", out / "real" / "metrics.json"
+    if sim_path.exists():
+        m = json.loads(sim_path.read_text())
+        det, th, tr = m["detection"], m["threshold"], m["training"]
+        if m["quick"]:
+            lines += ["**QUICK RUN** (`--quick`: few epochs, subsampled training windows): not a reproduction.", ""]
+        lines += [
+            f"## Simulated ArmPi (`{m['dataset']['path']}`), test sessions {m['runs']['test']}", "",
+            f"Windows train/valid/test {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']} "
+            f"(paper 72,761/15,561/15,561); {tr['epochs_run']} epochs run, best {tr['best_epoch']} "
+            f"(max {m['config']['max_epochs']}, patience {m['config']['patience']}), "
+            f"{tr['train_seconds'] / 60:.1f} min training. Threshold rule `{th['rule']}` + margin {th['margin']} degC: "
+            f"max validation residual {th['raw_max']:.3f} degC -> epsilon_max {th['used']:.3f} degC (paper: 3 degC).",
+            "", "| metric (per sample) | ours, without RPU | ours, with RPU | paper, with RPU |", "|---|---|---|---|"]
+        for k in METRICS:
+            lines.append(f"| {k} | {_pct(det['plain']['samples'][k])} | {_pct(det['rpu']['samples'][k])} "
+                         f"| {_pct(paper[k])} |")
+        for label, key in (("event recall", "event_recall"),):
+            lines.append(f"| {label} | {_pct(det['plain']['events'][key])} | {_pct(det['rpu']['events'][key])} | – |")
+        lines.append(f"| mean detection delay, samples | {_num(det['plain']['events']['delay_mean_samples'])} "
+                     f"| {_num(det['rpu']['events']['delay_mean_samples'])} | – |")
+        reg = m["regression"]["valid"]["last_point"]
+        lines += ["", f"Validation, last point: MSE {reg['mse_c2']:.4f} degC^2, R^2 {_num(reg['r2'], '.4f')}.", ""]
+    if real_path.exists():
+        m = json.loads(real_path.read_text())
+        if m["quick"]:
+            lines += ["**QUICK RUN** (real experiment): not a reproduction.", ""]
+        lines += [f"## Real ArmPi (`{m['dataset']['path']}`): {len(m['runs']['motor6_fault'])} motor-6 fault runs, "
+                  f"{len(m['runs']['normal'])} normal runs, {m['n_folds']}-fold CV by run for (i)", "",
+                  "Per-run F1: mean +- std over faulty runs (and folds for (i)); pooled: all their samples together.",
+                  "", "| twin | epsilon_max from | epsilon_max, degC | per-run F1 without RPU | per-run F1 with RPU "
+                  "| pooled F1 without / with RPU | pooled precision / recall with RPU | event recall with RPU "
+                  "| reference: linear-regression RPU, per-run F1 |", "|---|---|---|---|---|---|---|---|---|"]
+        for s in m["settings"]:
+            eps = ", ".join(f"{t['used']:.2f}" for t in s["thresholds"])
+            f0, f1 = s["per_run_f1"]["plain"], s["per_run_f1"]["rpu"]
+            p0, p1 = s["pooled"]["plain"]["samples"], s["pooled"]["rpu"]["samples"]
+            lines.append(
+                f"| {s['name']} | {s['threshold_source']} | {eps} | {_num(f0['f1_mean'], '.3f')} +- "
+                f"{_num(f0['f1_std'], '.3f')} | {_num(f1['f1_mean'], '.3f')} +- {_num(f1['f1_std'], '.3f')} "
+                f"| {p0['f1']:.3f} / {p1['f1']:.3f} | {p1['precision']:.3f} / {p1['recall']:.3f} "
+                f"| {_pct(s['pooled']['rpu']['events']['event_recall'])} "
+                f"| {reference['f1_mean']:.2f} +- {reference['f1_std']:.2f} |")
+        if m["sim_model_skipped"]:
+            lines += ["", f"Setting (ii) skipped: {m['sim_model_skipped']}."]
+        lines.append("")
+    lines += ["Paper values (armpi_lstm_rpu.txt, section 5) and the linear-regression reference are quoted, never used "
+              "in any computation here.", ""]
+    path = out / "summary.md"
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines))
+    return path

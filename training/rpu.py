@@ -1,0 +1,345 @@
+"""Residual fault detection with Recursive Prediction Update (armpi_lstm_rpu.txt, Eq. 2-4, 11-12 and section 4.3).
+
+Model-agnostic pieces of the LSTM digital-twin study (``training/lstm_twin.py``): window geometry, the threshold
+rule, detection without and with RPU, and the detection metrics. Nothing here knows about torch: a predictor is any
+callable mapping a batch of input windows (n, input_len, n_features) to predictions (n, pred_len) in the units of
+the target column of those windows (the standardised motor-6 temperature in the study).
+
+Window geometry (paper Eq. 2-3, step 1): the window whose *last point* is step t of a run takes the inputs
+X(t-39 ... t-10) (``input_len`` = 30 steps) and predicts T6(t-9 ... t) (``pred_len`` = 10 steps); a run of n steps
+gives n - 39 windows, t = 39 ... n-1, and no window crosses a run boundary because windows are cut per run.
+
+RPU (section 4.3): detection walks a run forward in time. When the residual |T6_hat(t) - T6(t)| of the window at t
+exceeds the threshold, the motor-6 temperature at t-14 ... t-10 in the working copy of the inputs is overwritten with
+the model's own earlier predictions of those samples (the prediction of step s is the last point of the window
+ending at s, as actually computed during this walk, so itself possibly made from replaced inputs: that is the
+recursion). The alarm at t is decided by the window at t; the replaced values are seen by every later window that
+contains those steps (t+1 ... t+29), and they stay replaced. Steps s < 39 have no prediction of their own and keep
+their measured value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+Predictor = Callable[[np.ndarray], np.ndarray]
+
+#: Paper window geometry: 30 input steps t-39..t-10, 10 predicted steps t-9..t, RPU replaces t-14..t-10.
+INPUT_LEN, PRED_LEN, RPU_FIRST_LAG, RPU_LAST_LAG = 30, 10, 14, 10
+
+
+def first_last_point(input_len: int = INPUT_LEN, pred_len: int = PRED_LEN) -> int:
+    """Smallest last-point index t of a window (39 with the paper's geometry)."""
+    return input_len + pred_len - 1
+
+
+def window_last_points(n_steps: int, input_len: int = INPUT_LEN, pred_len: int = PRED_LEN) -> np.ndarray:
+    """Last-point indices t of every window of a run, in time order.
+
+    Args:
+        n_steps: steps in the run.
+        input_len: input steps per window.
+        pred_len: predicted steps per window.
+
+    Returns:
+        (n_windows,) int64, t = input_len + pred_len - 1 ... n_steps - 1 (empty for short runs).
+    """
+    return np.arange(first_last_point(input_len, pred_len), n_steps, dtype=np.int64)
+
+
+def window_rows(last: np.ndarray, input_len: int = INPUT_LEN,
+                pred_len: int = PRED_LEN) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices of the inputs and of the targets of the windows whose last points are ``last``.
+
+    Args:
+        last: (n,) int, last-point indices t.
+        input_len: input steps per window.
+        pred_len: predicted steps per window.
+
+    Returns:
+        (input rows (n, input_len): t-39 ... t-10, target rows (n, pred_len): t-9 ... t) with the paper's geometry.
+    """
+    last = np.asarray(last, dtype=np.int64)
+    span = input_len + pred_len
+    inputs = last[:, None] - (span - 1) + np.arange(input_len)
+    targets = last[:, None] - (pred_len - 1) + np.arange(pred_len)
+    return inputs, targets
+
+
+def make_windows(x: np.ndarray, target: np.ndarray, input_len: int = INPUT_LEN,
+                 pred_len: int = PRED_LEN) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cut one run into windows (step 1).
+
+    Args:
+        x: (n_steps, n_features) inputs of one run.
+        target: (n_steps,) the predicted signal of the same run.
+        input_len: input steps per window.
+        pred_len: predicted steps per window.
+
+    Returns:
+        (inputs (n_windows, input_len, n_features), targets (n_windows, pred_len), last points (n_windows,)).
+    """
+    last = window_last_points(x.shape[0], input_len, pred_len)
+    rows_in, rows_out = window_rows(last, input_len, pred_len)
+    return x[rows_in], target[rows_out], last
+
+
+# ---------------------------------------------------------------------------------------------------- threshold
+
+
+def threshold_from_residuals(residuals: np.ndarray, rule: str = "max_ceil", margin: float = 0.0) -> dict:
+    """Detection threshold epsilon_max from validation residuals (paper Eq. 11 and section 5).
+
+    Rules: ``max`` the largest residual (Eq. 11); ``max_ceil`` that maximum rounded up to the next whole degree (the
+    paper's "for safety margin" step, which gave 3 degC); ``quantile:q`` the q-quantile (0 < q <= 1). ``margin`` (same
+    unit, degC) is added after the rule.
+
+    Args:
+        residuals: (n,) absolute residuals |T6_hat(t) - T6(t)|, degC.
+        rule: ``max`` | ``max_ceil`` | ``quantile:q``.
+        margin: added to the rule's value, degC.
+
+    Returns:
+        ``{"rule", "margin", "raw_max", "rule_value", "used", "n_residuals"}``; ``used`` = rule_value + margin.
+    """
+    rule_kind, q = parse_threshold_rule(rule)
+    residuals = np.abs(np.asarray(residuals, dtype=np.float64))
+    if residuals.size == 0:
+        raise ValueError("no validation residuals to set the threshold from")
+    raw_max = float(residuals.max())
+    if rule_kind == "max":
+        value = raw_max
+    elif rule_kind == "max_ceil":
+        value = float(math.ceil(raw_max))
+    else:
+        value = float(np.quantile(residuals, q))
+    return {"rule": rule, "margin": float(margin), "raw_max": raw_max, "rule_value": value,
+            "used": value + float(margin), "n_residuals": int(residuals.size)}
+
+
+def parse_threshold_rule(rule: str) -> tuple[str, float]:
+    """Check a threshold rule string; returns (kind, quantile) with quantile NaN unless kind is ``quantile``."""
+    if rule in ("max", "max_ceil"):
+        return rule, math.nan
+    if rule.startswith("quantile:"):
+        try:
+            q = float(rule.split(":", 1)[1])
+        except ValueError:
+            q = math.nan
+        if 0.0 < q <= 1.0:
+            return "quantile", q
+    raise ValueError(f"threshold_rule={rule!r} must be max, max_ceil or quantile:q with 0 < q <= 1")
+
+
+# ------------------------------------------------------------------------------------------------------- RPU
+
+
+def rpu_replace(x: np.ndarray, predicted_last: np.ndarray, t: int, column: int, first_lag: int = RPU_FIRST_LAG,
+                last_lag: int = RPU_LAST_LAG, inplace: bool = False) -> np.ndarray:
+    """The RPU input replacement after an alarm at step t (paper section 4.3).
+
+    Sets ``x[s, column] = predicted_last[s]`` for s = t-first_lag ... t-last_lag (t-14 ... t-10), for those s that
+    exist (s >= 0) and have a prediction (finite ``predicted_last[s]``); every other entry is left alone.
+
+    Args:
+        x: (n_steps, n_features) the working inputs of one run (the standardised features in the study).
+        predicted_last: (n_steps,) prediction of every step as the last point of its own window, in the units of
+            ``x[:, column]``; NaN where none was made (s < 39 or not yet reached).
+        t: step whose residual exceeded the threshold.
+        column: column of the target (motor-6 temperature) in ``x``.
+        first_lag: earliest replaced step, as a lag behind t.
+        last_lag: latest replaced step, as a lag behind t.
+        inplace: modify ``x`` itself instead of a copy.
+
+    Returns:
+        The modified array (``x`` itself when ``inplace``).
+    """
+    out = x if inplace else x.copy()
+    rows = np.arange(max(0, t - first_lag), max(0, t - last_lag + 1))
+    rows = rows[np.isfinite(predicted_last[rows])]
+    out[rows, column] = predicted_last[rows]
+    return out
+
+
+def predict_last_points(x: np.ndarray, last: np.ndarray, predict: Predictor, input_len: int = INPUT_LEN,
+                        pred_len: int = PRED_LEN, batch: int = 2048) -> np.ndarray:
+    """All-horizon predictions of the windows ending at ``last`` (no RPU, batched).
+
+    Args:
+        x: (n_steps, n_features) inputs of one run.
+        last: (n,) last-point indices.
+        predict: the predictor.
+        input_len: input steps per window.
+        pred_len: predicted steps per window.
+        batch: windows per predictor call.
+
+    Returns:
+        (n, pred_len) float64 predictions of steps t-9 ... t.
+    """
+    out = np.empty((last.size, pred_len))
+    rows_in, _ = window_rows(last, input_len, pred_len)
+    for start in range(0, last.size, batch):
+        out[start:start + batch] = predict(x[rows_in[start:start + batch]])
+    return out
+
+
+def detect_run(x: np.ndarray, truth: np.ndarray, column: int, threshold: float, predict: Predictor,
+               to_target_unit: Callable[[np.ndarray], np.ndarray], *, rpu: bool, input_len: int = INPUT_LEN,
+               pred_len: int = PRED_LEN, first_lag: int = RPU_FIRST_LAG, last_lag: int = RPU_LAST_LAG,
+               plain: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Predict and flag every window of one run, without or with RPU.
+
+    Without RPU all windows are predicted in batches from the measured inputs. With RPU the run is walked in time
+    order; predictions come from the batched plain ones until an alarm changes the inputs, after which the windows
+    that contain replaced steps (t+1 ... t - last_lag + 39) are re-predicted from the working copy: one at a time
+    while alarms follow each other, in one batch for the rest of that range otherwise. The result equals predicting
+    every window one by one from the working copy (tested).
+
+    Args:
+        x: (n_steps, n_features) inputs of the run (standardised), never modified.
+        truth: (n_steps,) measured target, in the unit of the threshold (degC).
+        column: column of the target in ``x``.
+        threshold: epsilon_max, degC; an alarm is residual > threshold (Eq. 12).
+        predict: the predictor (windows -> (n, pred_len) in the units of ``x[:, column]``).
+        to_target_unit: converts predictions to the unit of ``truth`` (de-standardisation).
+        rpu: apply Recursive Prediction Update.
+        input_len: input steps per window.
+        pred_len: predicted steps per window.
+        first_lag: earliest replaced step behind t (14).
+        last_lag: latest replaced step behind t (10).
+        plain: optional (n_windows,) precomputed plain last-point predictions (standardised), to avoid recomputing.
+
+    Returns:
+        (predicted last points (n_steps,) in the unit of ``truth``, NaN for t < 39; alarms (n_steps,) bool).
+    """
+    n = x.shape[0]
+    last = window_last_points(n, input_len, pred_len)
+    pred_std = np.full(n, np.nan)
+    alarm = np.zeros(n, dtype=bool)
+    if last.size == 0:
+        return pred_std, alarm
+    if plain is None:
+        plain = predict_last_points(x, last, predict, input_len, pred_len)[:, -1]
+    first = int(last[0])
+    if not rpu:
+        pred_std[last] = plain
+        pred = to_target_unit(pred_std)
+        alarm[last] = np.abs(pred[last] - truth[last]) > threshold
+        return pred, alarm
+    work = x.astype(np.float64, copy=True)
+    dirty_until = -1  # windows up to this last point contain replaced inputs
+    cache: dict[int, float] = {}  # re-predictions valid for the current working copy
+    for t in range(first, n):
+        if t <= dirty_until:
+            if t not in cache:
+                end = t if alarm[t - 1] else dirty_until
+                ts = np.arange(t, end + 1)
+                values = predict_last_points(work, ts, predict, input_len, pred_len)[:, -1]
+                cache = dict(zip(ts.tolist(), values.tolist(), strict=True))
+            p = cache[t]
+        else:
+            p = plain[t - first]
+        pred_std[t] = p
+        if abs(float(to_target_unit(np.array([p]))[0]) - truth[t]) > threshold:
+            alarm[t] = True
+            rpu_replace(work, pred_std, t, column, first_lag, last_lag, inplace=True)
+            dirty_until = t - last_lag + input_len + pred_len - 1
+            cache = {}
+    return to_target_unit(pred_std), alarm
+
+
+# --------------------------------------------------------------------------------------------------- metrics
+
+
+def label_events(step_class: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous spans of non-zero labels.
+
+    Args:
+        step_class: (n_steps,) int labels, 0 normal.
+
+    Returns:
+        [(start, stop), ...] half-open step ranges, in time order.
+    """
+    positive = np.concatenate([[0], (np.asarray(step_class) != 0).astype(np.int8), [0]])
+    edges = np.flatnonzero(np.diff(positive))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def detection_metrics(label: np.ndarray, alarm: np.ndarray) -> dict:
+    """Per-sample accuracy, precision, recall and F1 of alarms against labels (positive = fault).
+
+    Args:
+        label: (n,) bool, true fault samples.
+        alarm: (n,) bool, flagged samples.
+
+    Returns:
+        ``{"accuracy", "precision", "recall", "f1", "tp", "fp", "fn", "tn", "n"}``; precision, recall and F1 are 0
+        when undefined (no alarm / no fault), following scikit-learn's ``zero_division=0``.
+    """
+    label = np.asarray(label, dtype=bool)
+    alarm = np.asarray(alarm, dtype=bool)
+    tp = int(np.sum(label & alarm))
+    fp = int(np.sum(~label & alarm))
+    fn = int(np.sum(label & ~alarm))
+    tn = int(np.sum(~label & ~alarm))
+    n = tp + fp + fn + tn
+    precision = tp / (tp + fp) if tp + fp else 0.0
+    recall = tp / (tp + fn) if tp + fn else 0.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return {"accuracy": (tp + tn) / n if n else 0.0, "precision": precision, "recall": recall, "f1": f1,
+            "tp": tp, "fp": fp, "fn": fn, "tn": tn, "n": n}
+
+
+def event_metrics(events: list[tuple[int, int]], alarm: np.ndarray, scored_from: int) -> dict:
+    """Event-wise recall and detection delay of one run.
+
+    An event counts as detected when any alarm falls inside its labelled span; its delay is the number of samples
+    from the event onset to the first alarm inside the span. Events entirely before the first scored step (no window
+    ends inside them) are not scored and are counted apart.
+
+    Args:
+        events: [(start, stop), ...] half-open labelled spans, steps.
+        alarm: (n_steps,) bool alarms of the run (False where not scored).
+        scored_from: first step with a window (39).
+
+    Returns:
+        ``{"n_events", "n_detected", "n_unscorable", "delays"}``, delays in samples, one per detected event.
+    """
+    n_events = n_detected = n_unscorable = 0
+    delays: list[int] = []
+    for start, stop in events:
+        if stop <= scored_from:
+            n_unscorable += 1
+            continue
+        n_events += 1
+        hits = np.flatnonzero(alarm[start:stop])
+        if hits.size:
+            n_detected += 1
+            delays.append(int(hits[0]))
+    return {"n_events": n_events, "n_detected": n_detected, "n_unscorable": n_unscorable, "delays": delays}
+
+
+def summarise_events(parts: list[dict], dt: float) -> dict:
+    """Pool the :func:`event_metrics` of several runs: event recall and delay statistics (samples and seconds).
+
+    Args:
+        parts: per-run event metrics.
+        dt: nominal sample interval, s.
+
+    Returns:
+        ``{"n_events", "n_detected", "n_unscorable", "event_recall", "delay_mean_samples", "delay_median_samples",
+        "delay_max_samples", "delay_mean_s", "delays_samples"}``; delay statistics are None when nothing was detected.
+    """
+    delays = [d for p in parts for d in p["delays"]]
+    n_events = sum(p["n_events"] for p in parts)
+    n_detected = sum(p["n_detected"] for p in parts)
+    out = {"n_events": n_events, "n_detected": n_detected, "n_unscorable": sum(p["n_unscorable"] for p in parts),
+           "event_recall": n_detected / n_events if n_events else None, "delays_samples": delays,
+           "delay_mean_samples": None, "delay_median_samples": None, "delay_max_samples": None, "delay_mean_s": None}
+    if delays:
+        out.update({"delay_mean_samples": float(np.mean(delays)), "delay_median_samples": float(np.median(delays)),
+                    "delay_max_samples": int(np.max(delays)), "delay_mean_s": float(np.mean(delays)) * dt})
+    return out
