@@ -79,10 +79,16 @@ def chronological_splits(n_runs: int, fractions: tuple[float, float, float]) -> 
     return [SPLITS[int(np.searchsorted(bounds, i, side="right"))] for i in range(n_runs)]
 
 
-def plan(module: str, config: Any, root_seed: int, out_dir: Path) -> list[ShardTask]:
+def plan(module: str, config: Any, root_seed: int, out_dir: Path,
+         runs: tuple[int, int] | None = None) -> list[ShardTask]:
     """Split the dataset's runs into shard tasks (independent of the number of workers).
 
-    Splits are stratified by class (default) or chronological when the config's ``split_policy`` says so.
+    Splits are stratified by class (default) or chronological when the config's ``split_policy`` says so. With
+    ``runs = (start, stop)`` only the run indices ``start <= i < stop`` are planned, each in the shard (and with the
+    split) it has in the whole dataset, so every run keeps its seed and its split; shards left empty are dropped.
+
+    Raises:
+        UsageError: ``runs`` outside ``0 .. n_runs``.
     """
     system = importlib.import_module(module)
     generator = system.Generator(config)
@@ -91,15 +97,19 @@ def plan(module: str, config: Any, root_seed: int, out_dir: Path) -> list[ShardT
         splits = chronological_splits(n_runs, config.split_fractions)
     else:
         splits = assign_splits([generator.class_of(i) for i in range(n_runs)], config.split_fractions, root_seed)
+    start, stop = (0, n_runs) if runs is None else runs
+    if not 0 <= start < stop <= n_runs:
+        raise UsageError(f"--runs={start}:{stop} must satisfy 0 <= START < STOP <= {n_runs} (the dataset's runs)")
     per_shard = config.runs_per_shard
     n_shards = (n_runs + per_shard - 1) // per_shard
     config_dict = cfg.to_dict(config)
-    return [
-        ShardTask(module, config_dict, root_seed, k, n_shards,
-                  tuple(range(k * per_shard, min(n_runs, (k + 1) * per_shard))),
-                  tuple(splits[k * per_shard:(k + 1) * per_shard]), str(out_dir))
-        for k in range(n_shards)
-    ]
+    tasks = []
+    for k in range(n_shards):
+        indices = [i for i in range(k * per_shard, min(n_runs, (k + 1) * per_shard)) if start <= i < stop]
+        if indices:
+            tasks.append(ShardTask(module, config_dict, root_seed, k, n_shards, tuple(indices),
+                                   tuple(splits[i] for i in indices), str(out_dir)))
+    return tasks
 
 
 def shard_file(shard_index: int) -> str:
@@ -172,8 +182,8 @@ def _existing_entries(out_dir: Path, base: dict[str, Any], resume: bool, overwri
         old = json.loads((out_dir / MANIFEST).read_text())
     except (OSError, json.JSONDecodeError):
         return {}
-    for key in ("system", "config", "root_seed"):
-        if old.get(key) != base[key]:
+    for key in ("system", "config", "root_seed", "runs"):
+        if old.get(key) != base.get(key):
             raise UsageError(f"cannot resume {out_dir}: its {key} differs from this request (use --overwrite)")
     kept = {}
     for entry in old.get("shards", []):
@@ -186,7 +196,7 @@ def _existing_entries(out_dir: Path, base: dict[str, Any], resume: bool, overwri
 def generate(
     table: dict[str, str], system_name: str, config: Any, out_root: Path, *, root_seed: int | None = None,
     workers: int = 2, resume: bool = False, overwrite: bool = False, progress: bool = True,
-    backend: str | None = None,
+    backend: str | None = None, runs: tuple[int, int] | None = None,
 ) -> Path:
     """Generate the dataset of ``system_name`` with ``config`` into ``out_root/<dataset name>``.
 
@@ -201,6 +211,8 @@ def generate(
         overwrite: delete an existing dataset at the target first.
         progress: show a tqdm bar.
         backend: joblib backend name (None: loky, or the one in an enclosing ``parallel_config``).
+        runs: ``(start, stop)``: generate only the run indices ``start <= i < stop`` of the dataset, with the seeds,
+            shards and splits they have in the whole dataset (recorded as ``runs`` in the manifest); None: all.
 
     Returns:
         The dataset folder.
@@ -217,12 +229,14 @@ def generate(
         print(f"root seed: {root_seed}")
     if root_seed < 0:
         raise UsageError(f"--seed={root_seed} must be non-negative")
-    tasks = plan(module, config, root_seed, out_dir)
+    tasks = plan(module, config, root_seed, out_dir, runs)
     base = {
         "schema": "dtsim.manifest", "schema_version": MANIFEST_SCHEMA_VERSION, "system": system_name,
         "dataset": config.dataset_name, "config": cfg.to_dict(config), "root_seed": root_seed,
         "n_runs": sum(len(t.run_indices) for t in tasks), "n_shards": len(tasks), "versions": versions.collect(),
     }
+    if runs is not None:
+        base["runs"] = [int(runs[0]), int(runs[1])]
     entries = _existing_entries(out_dir, base, resume, overwrite)
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in out_dir.glob("*.partial"):

@@ -331,6 +331,11 @@ def validate_dataset(dataset_dir: Path) -> list[str]:
             with h5py.File(path, "r") as f:
                 seen += f["index"]["run_index"].tolist()
     if not problems:
-        _check(sorted(seen) == list(range(int(manifest["n_runs"]))), problems,
-               "dataset: run indices are not exactly 0..n_runs-1 once each")
+        if "runs" in manifest:  # a subset of a dataset's runs (``generate --runs START:STOP``)
+            start, stop = (int(v) for v in manifest["runs"])
+            _check(sorted(seen) == list(range(start, stop)) and int(manifest["n_runs"]) == stop - start, problems,
+                   f"dataset: run indices are not exactly {start}..{stop - 1} once each")
+        else:
+            _check(sorted(seen) == list(range(int(manifest["n_runs"]))), problems,
+                   "dataset: run indices are not exactly 0..n_runs-1 once each")
     return problems

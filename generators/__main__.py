@@ -5,6 +5,8 @@ Examples:
     python -m generators generate staubli_tx60 --preset paper --out data/ --workers 2 --seed 0
     python -m generators generate staubli_tx60 --preset tiny --out /tmp/d --set runs_per_class=3 --overwrite
     python -m generators generate staubli_tx60 --preset paper --out data/ --resume
+    python -m generators generate point_machine --preset paper --seed 0 --runs 4250:5000 \
+        --set artefacts.emi=false --set dataset_name=emi_off --out data/point_machine_ablation
 
 Bad input (unknown system or preset, out-of-range value, unwritable output) prints one line and exits with code 2,
 writing nothing.
@@ -36,10 +38,27 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=None, help="root seed (default: drawn, printed and stored)")
     gen.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                      help="override one config field, e.g. --set runs_per_class=10 (repeatable)")
+    gen.add_argument("--runs", default=None, metavar="START:STOP",
+                     help="generate only run indices START <= i < STOP (same seeds, shards and splits as in the "
+                          "whole dataset; recorded in the manifest)")
     gen.add_argument("--resume", action="store_true", help="keep finished shards, make the rest")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
+
+
+def _parse_runs(text: str | None) -> tuple[int, int] | None:
+    """``"START:STOP"`` -> (start, stop); None stays None (raises UsageError when malformed)."""
+    from dtsim.errors import UsageError
+
+    if text is None:
+        return None
+    parts = text.split(":")
+    try:
+        start, stop = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--runs={text!r} must look like START:STOP (two integers)") from None
+    return start, stop
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,9 +88,10 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("--resume and --overwrite exclude each other")
         module = load_system(REGISTRY, args.system)
         config = cfg.with_overrides(preset(module, args.preset), args.overrides)
+        runs = _parse_runs(args.runs)
         started = time.perf_counter()
         out = generate(REGISTRY, args.system, config, args.out, root_seed=args.seed, workers=args.workers,
-                       resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
+                       resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress, runs=runs)
         print(f"wrote {out} in {time.perf_counter() - started:.1f} s (validated)")
         return 0
     except (UsageError, ValueError) as exc:
