@@ -1,0 +1,272 @@
+"""Data of the point machine study: curves and features from the shards, preprocessing, splits, SMOTE, windows.
+
+Everything is read through ``dtsim.shards`` and learned from the shard metadata (channel names, class names,
+feature names, splits); nothing here imports ``generators`` or ``mujoco``.
+
+Preprocessing (point_machine.txt, Eq. 8): each curve's power channel is resampled to 4,000 samples by linear
+interpolation over its own duration and min-max normalised per record to [0, 1]. The resampled curves, the 12
+Table 4 features (``extras/features`` as stored by the generator), classes, splits, run indices and timestamps are
+cached once per dataset in ``<cache>/<dataset>-<manifest sha256[:16]>-<n_samples>.npz``, so experiments never
+re-read the HDF5 files; a changed dataset has a different manifest, hence a different cache file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from imblearn.over_sampling import SMOTE, RandomOverSampler
+
+from dtsim.shards import MANIFEST, iter_dataset, read_header, shard_paths
+
+SPLITS = ("train", "valid", "test")
+
+
+@dataclass
+class CurveSet:
+    """The curves of a dataset, preprocessed, in run-index order.
+
+    Attributes:
+        x: (n_runs, n_samples) float32, min-max normalised power (dimensionless, [0, 1]).
+        y: (n_runs,) int64 class ids.
+        features: (n_runs, 12) float64, the Table 4 features in ``feature_names`` order (units as in the data card).
+        split: (n_runs,) str, train / valid / test from the shard masks.
+        run_index: (n_runs,) int64.
+        timestamp_s: (n_runs,) float64, s, the record's time in the operating period (run params).
+        feature_names: names of the feature columns.
+        class_names: class names by class id.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    features: np.ndarray
+    split: np.ndarray
+    run_index: np.ndarray
+    timestamp_s: np.ndarray
+    feature_names: list[str]
+    class_names: list[str]
+
+    def subset(self, mask: np.ndarray) -> CurveSet:
+        """The records where ``mask`` (boolean or index array) selects."""
+        return CurveSet(self.x[mask], self.y[mask], self.features[mask], self.split[mask], self.run_index[mask],
+                        self.timestamp_s[mask], self.feature_names, self.class_names)
+
+    def part(self, split: str) -> CurveSet:
+        """The records of one split."""
+        return self.subset(self.split == split)
+
+
+def manifest_sha(dataset_dir: Path) -> str:
+    """Hex sha256 of the dataset's manifest.json (it lists every shard's sha256, so it keys the whole dataset)."""
+    return hashlib.sha256((Path(dataset_dir) / MANIFEST).read_bytes()).hexdigest()
+
+
+def resample_minmax(power: np.ndarray, n_samples: int = 4000) -> np.ndarray:
+    """Resample one curve to ``n_samples`` by linear interpolation and min-max normalise it (Eq. 8).
+
+    Args:
+        power: (n_steps,) power, W.
+        n_samples: output length (paper: 4,000).
+
+    Returns:
+        (n_samples,) float32 in [0, 1] (all zeros for a constant curve).
+    """
+    power = np.asarray(power, dtype=np.float64)
+    grid = np.linspace(0.0, power.size - 1, n_samples)
+    curve = np.interp(grid, np.arange(power.size), power)
+    low, span = curve.min(), np.ptp(curve)
+    return ((curve - low) / span if span > 0 else np.zeros_like(curve)).astype(np.float32)
+
+
+def _power_column(dataset_dir: Path) -> tuple[int, dict]:
+    header = read_header(shard_paths(dataset_dir)[0])
+    names = header["channel_names"]
+    name = next((n for n in header["default_inputs"] if n in names), names[0])
+    return names.index(name), header
+
+
+def load_curves(dataset_dir: Path, cache_dir: Path, n_samples: int = 4000) -> CurveSet:
+    """Read (or load from the cache) every curve of a curve dataset, preprocessed.
+
+    Args:
+        dataset_dir: a point machine curve dataset (``data/point_machine``, ``data/point_machine_b``, ...).
+        cache_dir: folder of the ``.npz`` cache.
+        n_samples: resampled curve length.
+
+    Returns:
+        The dataset's curves in run-index order.
+    """
+    dataset_dir = Path(dataset_dir)
+    cache = Path(cache_dir) / f"{dataset_dir.name}-{manifest_sha(dataset_dir)[:16]}-{n_samples}.npz"
+    if cache.exists():
+        with np.load(cache, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            return CurveSet(z["x"], z["y"], z["features"], z["split"].astype(str), z["run_index"], z["timestamp_s"],
+                            meta["feature_names"], meta["class_names"])
+    column, header = _power_column(dataset_dir)
+    x, y, features, split, run_index, stamp = [], [], [], [], [], []
+    for record in iter_dataset(dataset_dir):
+        x.append(resample_minmax(record.channels[:, column], n_samples))
+        y.append(record.class_id)
+        features.append(record.extras["features"])
+        split.append(record.split)
+        run_index.append(record.run_index)
+        stamp.append(float(record.params.get("timestamp_s", record.run_index)))
+    feature_names = _feature_names(dataset_dir)
+    out = CurveSet(np.stack(x), np.asarray(y, dtype=np.int64), np.stack(features).astype(np.float64),
+                   np.asarray(split), np.asarray(run_index, dtype=np.int64), np.asarray(stamp),
+                   feature_names, [c["name"] for c in sorted(header["classes"], key=lambda c: c["class_id"])])
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    partial = cache.with_name(cache.name + ".partial.npz")
+    np.savez(partial, x=out.x, y=out.y, features=out.features, split=out.split.astype("U5"),
+             run_index=out.run_index, timestamp_s=out.timestamp_s,
+             meta=json.dumps({"feature_names": out.feature_names, "class_names": out.class_names}))
+    partial.replace(cache)
+    return out
+
+
+def _feature_names(dataset_dir: Path) -> list[str]:
+    """Names of the 12 features: the data card's Table 4 order, as the feature channels of the sequences carry.
+
+    The curve shards store ``extras/features`` without names; the degradation shards of the same system name the
+    same 12 features as their first channels. Without those, Table 4's names (the paper's order) are used.
+    """
+    sibling = Path(dataset_dir).parent / "point_machine_degradation"
+    if (sibling / MANIFEST).exists():
+        names = read_header(shard_paths(sibling)[0])["channel_names"]
+        return names[:12]
+    return list(TABLE4_NAMES)
+
+
+#: Table 4 of the paper, in its order (the order of ``extras/features``, docs/point_machine.md).
+TABLE4_NAMES = ("P_peak", "P_mean", "P_std", "T_total", "T_unlock", "T_run", "E_total", "E_phase2", "Skew", "Kurt",
+                "Slope_rise", "P_lock")
+
+
+def check_chronological(curves: CurveSet) -> None:
+    """Raise ValueError unless every valid record postdates every training record, and test postdates valid."""
+    stamps = {s: curves.timestamp_s[curves.split == s] for s in SPLITS}
+    for early, late in (("train", "valid"), ("valid", "test")):
+        if stamps[early].size and stamps[late].size and stamps[early].max() >= stamps[late].min():
+            raise ValueError(f"split is not chronological: a {early} record is later than a {late} record")
+
+
+def training_subset(y: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """Indices of a class-stratified random ``fraction`` of a training set (at least one record per class).
+
+    Args:
+        y: (n,) class ids of the training records.
+        fraction: share kept, (0, 1].
+        seed: subset seed (the same subset for every model).
+
+    Returns:
+        Sorted (m,) int64 indices into ``y``.
+    """
+    if fraction >= 1.0:
+        return np.arange(y.size)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(round(fraction * 1000)),)))
+    keep = []
+    for class_id in np.unique(y):
+        members = np.flatnonzero(y == class_id)
+        keep.append(rng.choice(members, size=max(1, int(round(fraction * members.size))), replace=False))
+    return np.sort(np.concatenate(keep))
+
+
+def smote(x: np.ndarray, y: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Balance a training set with SMOTE (imbalanced-learn): every class up to the largest one.
+
+    The original rows come first, unchanged, then the synthetic ones. Call it on training data only. With fewer
+    than two records in some class (tiny datasets) SMOTE cannot interpolate; random oversampling is used instead.
+
+    Args:
+        x: (n, ...) inputs (flattened for SMOTE and reshaped back).
+        y: (n,) class ids.
+        seed: SMOTE seed.
+
+    Returns:
+        (x_balanced (m, ...), y_balanced (m,)), m >= n.
+    """
+    flat = x.reshape(x.shape[0], -1)
+    counts = np.bincount(y)
+    smallest = int(counts[counts > 0].min())
+    if smallest >= 2:
+        sampler = SMOTE(k_neighbors=min(5, smallest - 1), random_state=seed)
+    else:
+        sampler = RandomOverSampler(random_state=seed)
+    xs, ys = sampler.fit_resample(flat, y)
+    return np.asarray(xs, dtype=x.dtype).reshape(-1, *x.shape[1:]), np.asarray(ys, dtype=y.dtype)
+
+
+# ------------------------------------------------------------------------------------------------ degradation
+
+
+@dataclass
+class Sequences:
+    """The degradation sequences of a dataset.
+
+    Attributes:
+        values: per sequence, (n_cycles, n_inputs) float64: the 12 features and the degradation indicator.
+        indicator: per sequence, (n_cycles,) float64, the degradation indicator (dimensionless).
+        onset: per sequence, the first cycle at or above the maintenance threshold (-1 if never).
+        split: (n_sequences,) str.
+        run_index: (n_sequences,) int64.
+        input_names: names of the ``values`` columns.
+    """
+
+    values: list[np.ndarray]
+    indicator: list[np.ndarray]
+    onset: np.ndarray
+    split: np.ndarray
+    run_index: np.ndarray
+    input_names: list[str]
+
+
+def load_sequences(dataset_dir: Path, target: str = "degradation_indicator") -> Sequences:
+    """Read the degradation sequences: inputs = the 12 feature channels plus the indicator itself.
+
+    Args:
+        dataset_dir: a degradation dataset (``data/point_machine_degradation``).
+        target: the indicator channel.
+
+    Returns:
+        The sequences in run-index order.
+    """
+    header = read_header(shard_paths(Path(dataset_dir))[0])
+    names = header["channel_names"]
+    inputs = list(header["default_inputs"]) + [target]
+    columns = [names.index(n) for n in inputs]
+    values, indicator, onset, split, run_index = [], [], [], [], []
+    for record in iter_dataset(Path(dataset_dir)):
+        channels = record.channels.astype(np.float64)
+        values.append(channels[:, columns])
+        indicator.append(channels[:, names.index(target)])
+        onset.append(int(record.fault.get("onset_index", -1)) if record.fault.get("kind") != "none" else -1)
+        split.append(record.split)
+        run_index.append(record.run_index)
+    return Sequences(values, indicator, np.asarray(onset), np.asarray(split), np.asarray(run_index, dtype=np.int64),
+                     inputs)
+
+
+def make_windows(values: np.ndarray, indicator: np.ndarray, window: int, horizon: int,
+                 stride: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sliding windows of per-cycle inputs and the indicator ``horizon`` cycles after each window's last cycle.
+
+    Args:
+        values: (n_cycles, n_inputs) per-cycle inputs.
+        indicator: (n_cycles,) degradation indicator.
+        window: cycles per window (v).
+        horizon: forecast horizon H, cycles.
+        stride: cycles between window starts (= ``window``: no overlapping windows).
+
+    Returns:
+        (x (n_windows, n_inputs, window) float32, y (n_windows,) float32, last (n_windows,) int64: the last cycle
+        j of each window; the target is ``indicator[j + horizon]``).
+    """
+    last = np.arange(window - 1, values.shape[0] - horizon, stride, dtype=np.int64)
+    if last.size == 0:
+        return np.empty((0, values.shape[1], window), np.float32), np.empty(0, np.float32), last
+    x = np.stack([values[j - window + 1:j + 1].T for j in last]).astype(np.float32)
+    return x, indicator[last + horizon].astype(np.float32), last
