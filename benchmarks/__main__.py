@@ -14,7 +14,7 @@ import platform
 import sys
 from pathlib import Path
 
-from benchmarks import point_machine, staubli_tx60
+from benchmarks import armpi_fpv, point_machine, staubli_tx60
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,7 +27,8 @@ def main(argv: list[str] | None = None) -> int:
     machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                "python": platform.python_version()}
     results = {"machine": machine, "staubli_tx60": staubli_tx60.bench(paper=not args.skip_paper),
-               "point_machine": point_machine.bench(paper=not args.skip_paper)}
+               "point_machine": point_machine.bench(paper=not args.skip_paper),
+               "armpi_fpv": armpi_fpv.bench(paper=not args.skip_paper)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
     print(f"\n{'benchmark':<44} {'value':>14}")

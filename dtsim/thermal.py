@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.linalg import expm
 
@@ -71,12 +72,17 @@ def simulate(params: ThermalParams, heat_w: np.ndarray, ambient_c: np.ndarray | 
     heat = np.asarray(heat_w, dtype=float)
     ambient = np.broadcast_to(np.asarray(ambient_c, dtype=float), heat.shape)
     u = np.stack([heat, ambient], axis=1) @ bd.T  # (n, 2) input contribution of every interval
-    out = np.empty((heat.shape[0], 2))
-    x = np.asarray(initial_c, dtype=float)
-    # A 2x2 linear recurrence: a short loop over samples (10 Hz records), not over physics steps.
-    for k in range(heat.shape[0]):
-        out[k] = x
-        x = ad @ x + u[k]
+    return _recur(ad, u, np.asarray(initial_c, dtype=float))
+
+
+@numba.njit(cache=True)
+def _recur(ad: np.ndarray, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """``out[k] = x_k`` with ``x_{k+1} = A_d x_k + u_k``: the 2x2 recurrence in native code (the fit calls it often)."""
+    out = np.empty((u.shape[0], 2))
+    a, b = x0[0], x0[1]
+    for k in range(u.shape[0]):
+        out[k, 0], out[k, 1] = a, b
+        a, b = ad[0, 0] * a + ad[0, 1] * b + u[k, 0], ad[1, 0] * a + ad[1, 1] * b + u[k, 1]
     return out
 
 

@@ -64,6 +64,10 @@ SHOULDER_Z = 0.064605
 L_UPPER = 0.10048
 L_FORE = 0.094714
 L_TOOL = 0.16331
+#: Below this position servo 1 sits on its open stop (the rest pose is 68-90 units in the recordings).
+GRIPPER_PUSH_BELOW_UNITS = 120.0
+#: How far a cube corner can reach below the cube centre beyond its half-side, m (sqrt(3) * 0.015 - 0.015).
+CUBE_CORNER_M = 0.011
 #: Fault on servo 6 is class 1.
 FAULT_CLASS = 1
 
@@ -134,6 +138,7 @@ class TaskConfig:
     slot_s: tuple[float, float] = (1.8, 2.4)
     gripper_move_s: float = 0.5
     squeeze_rad: float = 0.05
+    open_push_rad: float = 0.2
     dead_time_s: float = 0.008
 
     def __post_init__(self) -> None:
@@ -150,6 +155,7 @@ class TaskConfig:
             raise ValueError("task.slot_s must leave room for the longest move (task.move_s) and the dead time")
         check_range("task.gripper_move_s", self.gripper_move_s, 0.01, self.slot_s[0])
         check_range("task.squeeze_rad", self.squeeze_rad, 0.0, 0.5)
+        check_range("task.open_push_rad", self.open_push_rad, 0.0, 0.5)
         check_range("task.dead_time_s", self.dead_time_s, 0.0, 0.1)
 
 
@@ -174,13 +180,18 @@ class Electrical:
     c_w_j_per_k: float = field(default_factory=lambda: _fitted()["c_w_j_per_k"])
     v_nom_mv: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["v_nom_mv"]))
     v_noise_mv: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["v_noise_mv"]))
-    sag_mv_per_a: float = field(default_factory=lambda: _fitted()["sag_mv_per_a"])
+    sag_mv_per_a: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["sag_mv_per_a"]))
+    level_sd_mv: float = field(default_factory=lambda: _fitted()["level_sd_mv"])
     kt_nm_per_a: float = 0.375  # 1.5 N m torque limit at the 4 A stall current of the LX series (armpi.md 5)
-    ambient_c: tuple[float, float] = (21.0, 26.0)
+    ambient_c: tuple[float, float] = field(default_factory=lambda: (_fitted()["lab_ambient_c"] - 2.0,
+                                                                    _fitted()["lab_ambient_c"] + 2.0))
+    initial_mean_c: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["initial_mean_c"]))
+    initial_sd_c: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["initial_sd_c"]))
 
     def __post_init__(self) -> None:
         """Validate: six positive values per servo."""
-        for name in ("alpha_w_per_nm2", "idle_w", "r_ca_k_per_w", "c_c_j_per_k", "v_nom_mv", "v_noise_mv"):
+        for name in ("alpha_w_per_nm2", "idle_w", "r_ca_k_per_w", "c_c_j_per_k", "v_nom_mv", "v_noise_mv",
+                     "sag_mv_per_a", "initial_mean_c", "initial_sd_c"):
             values = getattr(self, name)
             if len(values) != 6:
                 raise ValueError(f"electrical.{name} must hold 6 values (servo IDs 1..6), got {len(values)}")
@@ -188,7 +199,7 @@ class Electrical:
                 check_range(f"electrical.{name}[{k}]", v, 0.0, 1e6)
         check_range("electrical.r_wc_k_per_w", self.r_wc_k_per_w, 1e-3, 1e3)
         check_range("electrical.c_w_j_per_k", self.c_w_j_per_k, 1e-3, 1e5)
-        check_range("electrical.sag_mv_per_a", self.sag_mv_per_a, 0.0, 1e4)
+        check_range("electrical.level_sd_mv", self.level_sd_mv, 0.0, 1e4)
         check_range("electrical.kt_nm_per_a", self.kt_nm_per_a, 1e-3, 10.0)
         check_interval("electrical.ambient_c", self.ambient_c, -20.0, 60.0)
 
@@ -245,7 +256,6 @@ class Config:
     settle_s: float = 1.0
     quantise: bool = True
     position_noise_units: float = 0.5
-    initial_heat_fraction: tuple[float, float] = (0.3, 1.0)
     cube_mass_kg: tuple[float, float] = (0.01, 0.05)
     task: TaskConfig = field(default_factory=TaskConfig)
     electrical: Electrical = field(default_factory=Electrical)
@@ -263,7 +273,6 @@ class Config:
         check_record_rate("record_rate_hz", self.record_rate_hz, self.physics_dt_s)
         check_range("settle_s", self.settle_s, 0.0, 60.0)
         check_range("position_noise_units", self.position_noise_units, 0.0, 50.0)
-        check_interval("initial_heat_fraction", self.initial_heat_fraction, 0.0, 1.0)
         check_interval("cube_mass_kg", self.cube_mass_kg, 0.001, 0.5)
 
     @property
@@ -292,12 +301,16 @@ def eq1_profile(n: int, dt: float, delta_t_max: float, tau1: float, t_rise: floa
 
 
 def eq1_window(dt: float, delta_t_max: float, tau1: float, t_rise: float, tau2: float, below: float) -> np.ndarray:
-    """Eq. 1 over the samples it is injected on: from 0 until the cooling falls below ``below`` K (exclusive)."""
+    """Eq. 1 over the samples it is injected on: (n,) K, sample k at t = (k + 1) dt after the fault starts.
+
+    The first injected sample is the first that differs from normal (at t = 0 Eq. 1 adds nothing); the window
+    ends before the cooling falls below ``below`` K, so the labelled samples are exactly the changed ones.
+    """
     peak = delta_t_max * (1.0 - math.exp(-t_rise / tau1))
     cool = tau2 * math.log(peak / below) if peak > below else 0.0
-    n = int(math.floor((t_rise + cool) / dt)) + 1
-    profile = eq1_profile(n, dt, delta_t_max, tau1, t_rise, tau2)
-    return profile[profile >= below] if profile[-1] < below else profile
+    n = int(math.floor((t_rise + cool) / dt)) + 2
+    profile = eq1_profile(n, dt, delta_t_max, tau1, t_rise, tau2)[1:]
+    return profile[:int(np.argmax(profile < below))] if (profile < below).any() else profile
 
 
 class Generator:
@@ -355,10 +368,10 @@ class Generator:
         """Simulate session ``run_index`` with its own random stream ``rng``."""
         cfg = self.config
         el = cfg.electrical
+        # Faults draw from their own child stream, so a session's tasks are the same whatever the fault kind.
+        events = self._draw_events(run_index, self._n_samples_bound(), np.random.default_rng(rng.integers(2**63)))
         ambient = float(rng.uniform(*el.ambient_c))
         cube_mass = float(rng.uniform(*cfg.cube_mass_kg))
-        n_samples = self._n_samples_bound()
-        events = self._draw_events(run_index, n_samples, rng)
         stalls = [(e["onset_index"], e["n_samples"]) for e in events] if cfg.faults.kind == "stall" else []
         physics = self.sim.session(rng, cube_mass, stalls)
         n = physics["q"].shape[0]
@@ -366,13 +379,15 @@ class Generator:
         current = physics["current"]  # (n, 6) A at the sample instants
 
         temps = np.empty((n, 6))
+        # The session starts in a thermal state like those the real runs started in (case node drawn from their
+        # spread, never below ambient; winding above it by its rest heat through r_wc).
+        case0 = np.maximum(rng.normal(el.initial_mean_c, el.initial_sd_c), ambient)
         for k in SERVO_IDS:
             net = el.network(k)
-            rest_heat = physics["rest_heat"][k - 1]
-            rise = rest_heat * (net.r_wc + net.r_ca) * rng.uniform(*cfg.initial_heat_fraction)
-            start = (ambient + rise, ambient + rise * net.r_ca / (net.r_wc + net.r_ca))
+            start = (case0[k - 1] + physics["rest_heat"][k - 1] * net.r_wc, case0[k - 1])
             temps[:, k - 1] = thermal.simulate(net, heat[:, k - 1], ambient, self.dt, start)[:, 1]
-        volts = (np.asarray(el.v_nom_mv) - el.sag_mv_per_a * current.sum(axis=1, keepdims=True))
+        level = float(rng.normal(0.0, el.level_sd_mv))  # the session's supply level (battery / adapter state)
+        volts = level + np.asarray(el.v_nom_mv) - np.asarray(el.sag_mv_per_a) * current.sum(axis=1, keepdims=True)
         volts_read = volts + rng.normal(0.0, 1.0, size=(n, 6)) * np.asarray(el.v_noise_mv)
         units = q_to_units(physics["q"])  # (n, 6) servo-ID order
         units_read = units + rng.normal(0.0, cfg.position_noise_units, size=(n, 6))
@@ -445,6 +460,60 @@ class Generator:
         return events
 
 
+def figure(out_dir: Path, seed: int = 0, tasks: int = 12) -> Path:
+    """The physical stall fault (b) beside the paper's Eq. 1 injection (a) on the same simulated session.
+
+    Args:
+        out_dir: folder for ``armpi_faults.png``.
+        seed: root seed.
+        tasks: tasks in the session.
+
+    Returns:
+        The PNG path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dtsim.seeding import run_rng
+
+    runs = {}
+    for kind in ("none", "eq1", "stall"):
+        config = Config(n_sessions=7, tasks_per_session=tasks,
+                        faults=FaultConfig(kind=kind, n_events=1, stall_s=(10.0, 10.0), min_gap_s=1.0))
+        gen = Generator(config)
+        runs[kind] = (gen, gen.run(6, run_rng(seed, 6)))
+    names = [c.name for c in runs["none"][0].channels]
+    event = runs["stall"][1].fault["events"][0]
+    eq1_event = runs["eq1"][1].fault["events"][0]
+    t = runs["none"][1].time
+    fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    for kind, label in (("none", "normal"), ("eq1", "(a) Eq. 1 injected on the record"),
+                        ("stall", "(b) base blocked in the simulation")):
+        axes[0].plot(t, runs[kind][1].channels[:, names.index("temperature_true_6")], label=label)
+    axes[0].set(ylabel="servo 6 temperature (degC)",
+                title=f"same session: Eq. 1 at {eq1_event['onset_index'] * 0.1:.1f} s "
+                      f"(dT_max {eq1_event['delta_t_max_c']:.1f} K), stall {event['onset_index'] * 0.1:.1f}-"
+                      f"{(event['onset_index'] + event['n_samples']) * 0.1:.1f} s")
+    axes[0].legend(fontsize=8)
+    for kind in ("none", "stall"):
+        axes[1].plot(t, runs[kind][1].channels[:, names.index("heat_w_6")], label=kind)
+        axes[2].plot(t, np.degrees(runs[kind][1].channels[:, names.index("position_rad_6")]), label=kind)
+    axes[1].set(ylabel="servo 6 heat (W)")
+    axes[2].set(ylabel="base yaw (deg)", xlabel="time (s)")
+    for ax in axes:
+        ax.axvspan(event["onset_index"] * 0.1, (event["onset_index"] + event["n_samples"]) * 0.1, color="red",
+                   alpha=0.1)
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "armpi_faults.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 @functools.lru_cache(maxsize=1)
 def _scene_xml() -> str:
     spec = mujoco.MjSpec.from_file(str(SCENE))
@@ -469,6 +538,7 @@ class Simulator:
         self.grasp = m.equality("grasp").id
         self.lock = m.equality("base_lock").id
         self.cube = m.body("cube").id
+        self.cube_geom = m.geom("cube").id
         self.gripper = m.body("gripper_base").id
         self.cube_qadr = m.jnt_qposadr[m.joint("cube").id]
         self.tool_site = m.site("grasping_frame").id
@@ -491,7 +561,9 @@ class Simulator:
             xy = reach * np.array([-math.sin(yaw), math.cos(yaw)])
             if -0.109 < xy[0] < 0.109 and xy[1] < 0.092:  # base housing, x +-0.089, y up to 0.072, 2 cm margin
                 continue
-            z = task.grasp_height_m + rng.uniform(*task.drop_height_m)
+            # The carried cube may be turned by the change of tool tilt between pick and place: release it high
+            # enough that even a corner (half-diagonal 26 mm against a half-side of 15 mm) clears the table.
+            z = task.grasp_height_m + CUBE_CORNER_M + rng.uniform(*task.drop_height_m)
             target = np.array([xy[0], xy[1], z])
             q = self._ik_any(target)
             if q is None:
@@ -547,7 +619,8 @@ class Simulator:
         m.body_inertia[self.cube] = cube_mass * 0.03**2 / 6.0
 
         mujoco.mj_resetData(m, d)
-        q_target = np.concatenate([self.rest[:5], [0.0]])
+        opened = -task.open_push_rad  # pushes on the open stop, like the real gripper in its rest pose
+        q_target = np.concatenate([self.rest[:5], [opened]])
         d.qpos[self.qadr] = q_target
         cube_xy = self._draw_place(rng, self.rest[:5])[0][:2]  # the first pick point is a drawn place point
         d.qpos[self.cube_qadr:self.cube_qadr + 3] = [cube_xy[0], cube_xy[1], 0.015]
@@ -563,14 +636,17 @@ class Simulator:
         state = np.empty(mujoco.mj_stateSize(m, self.state_spec))
         mujoco.mj_getState(m, d, state, self.state_spec)
 
+        self.last_controls: list[np.ndarray] = []  # kept for the benchmark's bare mj_step replay
         stall_steps = [(onset * stride, (onset + n) * stride) for onset, n in stalls]
         stall_starts = {a for a, _ in stall_steps}
         chunks: list[np.ndarray] = []
         step = 0
         delay = int(round(task.dead_time_s / cfg.physics_dt_s))
         tasks = []
-        for _ in range(cfg.tasks_per_session):
+        for task_index in range(cfg.tasks_per_session):
             cube = state[1 + self.cube_qadr:1 + self.cube_qadr + 3]
+            if not (0.0 < cube[2] < 0.05 and np.hypot(*cube[:2]) < 0.4):
+                raise RuntimeError(f"task {task_index}: the cube left the table (at {cube.round(3).tolist()} m)")
             pick_q = self._ik_any(np.array([cube[0], cube[1], task.grasp_height_m]))
             if pick_q is None:  # the cube bounced out of reach: pick it where a reachable point was drawn
                 pick_q = self._draw_place(rng, self.rest[:5])[1]
@@ -579,11 +655,11 @@ class Simulator:
             tasks.append({"pick_m": cube.tolist(), "place_m": place.tolist()})
             closed = self.gripper_stop + task.squeeze_rad
             moves = [  # (arm target, gripper target, duration, grasp weld on)
-                (self.rest[:5], 0.0, rng.uniform(*task.move_s), False),
-                (pick_q, 0.0, rng.uniform(*task.move_s), False),
+                (self.rest[:5], opened, rng.uniform(*task.move_s), False),
+                (pick_q, opened, rng.uniform(*task.move_s), False),
                 (pick_q, closed, task.gripper_move_s, False),
                 (place_q, closed, rng.uniform(*task.move_s), True),
-                (place_q, 0.0, task.gripper_move_s, False),
+                (place_q, opened, task.gripper_move_s, False),
             ]
             for arm, grip, duration, weld in moves:
                 n = int(round(rng.uniform(*task.slot_s) / cfg.physics_dt_s))
@@ -593,6 +669,9 @@ class Simulator:
                 q_target = new_target
                 if weld:
                     self._attach(state)
+                # A carried cube is part of the gripper: its contacts with the table are off while welded (the
+                # transport path keeps it above the table), so the weld never fights a contact.
+                m.geom_contype[self.cube_geom] = 0 if weld else 1
                 control = np.zeros((n, m.nu + m.neq))
                 control[:, self.actuators] = ctrl
                 control[:, m.nu + m.equality("gripper_mimic").id] = 1.0
@@ -608,6 +687,9 @@ class Simulator:
                         m.eq_data[self.lock, 0] = state[1 + self.qadr[0]]
                     states, sensors = rollout.rollout(m, d, state, control[None, lo:hi],
                                                       control_spec=self.control_spec)
+                    self.last_controls.append(control[lo:hi])
+                    if not np.isfinite(states[0, -1]).all():
+                        raise RuntimeError(f"task {task_index}: the simulation diverged")
                     state = states[0, -1].copy()
                     chunks.append(sensors[0][:, self.sensor_adr])
                 step += n
@@ -636,3 +718,15 @@ class Simulator:
         m.eq_data[self.grasp, 0:3] = 0.0
         m.eq_data[self.grasp, 3:6] = r1.T @ (p2 - p1)
         m.eq_data[self.grasp, 6:10] = rel
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv",
+                                     description="Draw the fault figure: Eq. 1 injection vs a physical base stall.")
+    parser.add_argument("command", choices=["figure"])
+    parser.add_argument("--out", type=Path, default=Path("results/armpi_fpv"))
+    parser.add_argument("--seed", type=int, default=0)
+    cli = parser.parse_args()
+    print(figure(cli.out, seed=cli.seed))

@@ -28,6 +28,7 @@ from generators.armpi_fpv import SCENE, SERVO_IDS
 
 SYSTEM = "armpi_real"
 DEFAULT_SOURCE = Path(__file__).resolve().parent.parent.parent / "shared" / "real" / "armpi"
+TINY_SOURCE = Path(__file__).resolve().parent.parent / "tests" / "data" / "armpi_real"
 COLUMNS = ("time", "position", "temperature", "voltage", "label")
 #: The authors' cleaning ranges (SOURCE.md): readings outside are bus read errors, replaced by the last good one.
 VALID = {"position": (0.0, 1000.0), "temperature": (0.0, 100.0), "voltage": (6000.0, 9000.0)}
@@ -92,10 +93,12 @@ class Config:
 class _Presets(Mapping):
     """Presets built on first use, so that importing the module never needs the recordings."""
 
-    _runs = {"paper": DEFAULT_RUNS, "tiny": DEFAULT_RUNS[3:6]}
+    _runs = {"paper": DEFAULT_RUNS, "tiny": tuple(DEFAULT_RUNS[i] for i in (3, 5, 9, 15, 16, 17))}
 
     def __getitem__(self, name: str) -> Config:
-        return Config(runs=self._runs[name], dataset_name=SYSTEM if name == "paper" else f"{SYSTEM}_{name}")
+        if name == "tiny":  # six short recordings vendored with the tests (one with a motor-6 fault)
+            return Config(runs=self._runs[name], dataset_name=f"{SYSTEM}_tiny", source_dir=str(TINY_SOURCE))
+        return Config(runs=self._runs[name], dataset_name=SYSTEM)
 
     def __iter__(self):
         return iter(self._runs)
@@ -212,8 +215,10 @@ class Generator:
         self._descriptions = _descriptions(config.root)
 
     def class_of(self, run_index: int) -> int:
-        """Not known before reading; the planner only needs it for stratified splits, which this system never uses."""
-        return 0
+        """1 when the recording has a labelled motor-6 fault (reads the file's label column)."""
+        path = self.config.root / self.config.runs[run_index] / "data_motor_6.csv"
+        labels = np.loadtxt(path, delimiter=",", skiprows=1, usecols=4, ndmin=1)
+        return int(labels.any())
 
     def model_xml(self) -> str:
         """The ArmPi scene (the robot the recordings come from)."""

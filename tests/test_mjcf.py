@@ -11,7 +11,7 @@ import pytest
 ASSETS = Path(__file__).resolve().parent.parent / "assets" / "mjcf"
 SCENES = sorted(ASSETS.glob("*/scene*.xml"))
 #: Model sizes pinned per model folder: (nq, nv, nu, nbody).
-SIZES = {"staubli_tx60": (6, 6, 6, 10), "point_machine": (1, 1, 1, 2)}
+SIZES = {"staubli_tx60": (6, 6, 6, 10), "point_machine": (1, 1, 1, 2), "armpi_fpv": (14, 13, 6, 11)}
 
 
 def test_every_model_folder_is_pinned_and_documented():

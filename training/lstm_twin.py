@@ -82,7 +82,7 @@ class Config:
     threads: int = 1
     quick: bool = False
     quick_windows: int = 2000  # quick mode: training and validation-loss windows drawn per set
-    from_checkpoint: bool = False  # sim: evaluate <out>/sim/checkpoint.pt instead of training
+    from_checkpoint: bool = False  # evaluate the saved checkpoints (sim, real folds) instead of training
 
     def __post_init__(self) -> None:
         """Validate the fields."""
@@ -601,13 +601,17 @@ def run_real(cfg: Config, progress: bool = True) -> dict:
     for k, held_out in enumerate(folds):
         train_runs = [r for r in normal if r.run_index not in held_out]
         held = [r for r in normal if r.run_index in held_out]
-        scaler = Standardiser.fit(train_runs)
         fold_cfg = replace(cfg, seed=cfg.seed + k)
-        train = WindowSet(train_runs, scaler, column, cfg, _subsample_limit(cfg), rng)
-        valid = WindowSet(held, scaler, column, cfg, _subsample_limit(cfg), rng)
         fold_dir = out / f"fold_{k}"
         fold_dir.mkdir(exist_ok=True)
-        model, info = train_twin(fold_cfg, train, valid, len(header["inputs"]), f"real fold {k}", progress)
+        if cfg.from_checkpoint and (fold_dir / "checkpoint.pt").exists():  # evaluate the fold's saved twin
+            model, scaler, ck = load_checkpoint(fold_dir / "checkpoint.pt")
+            info = ck["training"]
+        else:
+            scaler = Standardiser.fit(train_runs)
+            train = WindowSet(train_runs, scaler, column, cfg, _subsample_limit(cfg), rng)
+            valid = WindowSet(held, scaler, column, cfg, _subsample_limit(cfg), rng)
+            model, info = train_twin(fold_cfg, train, valid, len(header["inputs"]), f"real fold {k}", progress)
         threshold = rpu.threshold_from_residuals(residuals(model, held, scaler, column, cfg)["residual"],
                                                  cfg.threshold_rule, cfg.threshold_margin)
         _checkpoint(fold_dir / "checkpoint.pt", model, fold_cfg, header, scaler, column, info, threshold, cfg.real)

@@ -12,7 +12,9 @@
     <geom name="table" type="box" size="0.45 0.45 0.01" pos="0 0.1 -0.01" rgba="0.55 0.45 0.35 1"/>
     <geom name="drop_zone" type="cylinder" size="0.04 0.0005" pos="-0.15 0.15 0.0005" contype="0" conaffinity="0" rgba="0.2 0.6 0.2 0.6"/>
     <body name="cube" pos="0.15 0.15 0.015">
-      <freejoint name="cube"/>
+      <!-- A little rotational damping (air drag and contact losses): without it the 30 mm, tens-of-grams cube can
+           tumble unstably on a corner landing at the 2 ms step. -->
+      <joint name="cube" type="free" damping="0.0002"/>
       <geom name="cube" type="box" size="0.015 0.015 0.015" mass="0.03" rgba="0.8 0.2 0.2 1"/>
     </body>
   </worldbody>
