@@ -404,13 +404,8 @@ class Generator:
                 e["n_samples"] = stop - e["onset_index"]
             extras["temperature_6_clean"] = clean.astype(np.float32)
         elif cfg.faults.kind == "stall" and events:
-            for e in events:
-                # Labelled from the block until the case temperature is back within 1 degC of its value at onset.
-                start, stop = e["onset_index"], min(n, e["onset_index"] + e["n_samples"])
-                after = np.flatnonzero(temps[stop:, 5] <= temps[start, 5] + 1.0)
-                end = stop + (int(after[0]) if after.size else n - stop)
-                step_class[start:end] = FAULT_CLASS
-                e["n_samples_labelled"] = end - start
+            for e in events:  # labelled while the base is blocked: the fault state itself
+                step_class[e["onset_index"]:min(n, e["onset_index"] + e["n_samples"])] = FAULT_CLASS
         if cfg.quantise:
             shown = (np.clip(np.round(units_read), -200, 1200), np.round(volts_read), np.round(temps))
         else:

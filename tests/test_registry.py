@@ -46,7 +46,7 @@ def test_runs_are_finite_and_labelled_by_their_fault(system):
             assert onset == round(run.fault["onset_time"] / gen.dt)
             assert (run.step_class[:onset] == 0).all()
             if "events" in run.fault:  # transient faults: labelled over each event's span, nowhere else
-                spans = [(e["onset_index"], e.get("n_samples_labelled", e["n_samples"])) for e in run.fault["events"]]
+                spans = [(e["onset_index"], e["n_samples"]) for e in run.fault["events"]]
                 for start, n in spans:
                     assert (run.step_class[start:start + n] == run.class_id).all()
                 assert (run.step_class == run.class_id).sum() == sum(n for _, n in spans)

@@ -137,9 +137,8 @@ def fault_events(fault: dict, step_class: np.ndarray) -> list[tuple[int, int]]:
     """Fault spans of a run, half-open step ranges.
 
     With ``fault["events"]`` (simulated runs): one span per event, from its ``onset_index`` to the end of the labelled
-    stretch that starts there (a stall stays labelled after its ``n_samples`` until the motor has cooled), cut at the
-    next onset; ``n_samples`` only when the onset step is not labelled. Without (real runs): the contiguous labelled
-    stretches of ``step_class``.
+    stretch that starts there, cut at the next onset; ``n_samples`` only when the onset step is not labelled.
+    Without (real runs): the contiguous labelled stretches of ``step_class``.
 
     Args:
         fault: the run's fault attribute.
