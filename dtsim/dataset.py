@@ -4,10 +4,15 @@ The parent plans (run indices and splits per shard) and hands workers only small
 module path, its config as a dict, the root seed and the shard's run indices. Each worker builds its own MuJoCo
 model, simulates its runs and writes its own shard; the parent shows one progress bar, keeps ``manifest.json``
 up to date after every shard (so ``--resume`` knows what is finished) and validates the dataset at the end.
+
+Locally the workers are joblib (loky) processes; with ``scheduler="tcp://HOST:PORT"`` the same tasks run on a Dask
+cluster through joblib's dask backend (:mod:`dtsim.cluster`), one shard per Dask task, the workers writing into
+the output folder on shared storage. The output does not depend on where or in which order the shards were made.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import os
@@ -196,7 +201,7 @@ def _existing_entries(out_dir: Path, base: dict[str, Any], resume: bool, overwri
 def generate(
     table: dict[str, str], system_name: str, config: Any, out_root: Path, *, root_seed: int | None = None,
     workers: int = 2, resume: bool = False, overwrite: bool = False, progress: bool = True,
-    backend: str | None = None, runs: tuple[int, int] | None = None,
+    backend: str | None = None, runs: tuple[int, int] | None = None, scheduler: str | None = None,
 ) -> Path:
     """Generate the dataset of ``system_name`` with ``config`` into ``out_root/<dataset name>``.
 
@@ -206,20 +211,31 @@ def generate(
         config: validated config of that system.
         out_root: parent folder; the dataset goes to ``out_root / config.dataset_name``.
         root_seed: dataset seed; None draws one (or reuses the stored one on resume).
-        workers: parallel worker processes (joblib/loky).
+        workers: parallel worker processes (joblib/loky); ignored with ``scheduler`` (the cluster's threads).
         resume: keep finished shards whose checksum matches and make the rest.
         overwrite: delete an existing dataset at the target first.
         progress: show a tqdm bar.
         backend: joblib backend name (None: loky, or the one in an enclosing ``parallel_config``).
         runs: ``(start, stop)``: generate only the run indices ``start <= i < stop`` of the dataset, with the seeds,
             shards and splits they have in the whole dataset (recorded as ``runs`` in the manifest); None: all.
+        scheduler: address of a Dask scheduler (``tcp://HOST:PORT``): run the shards on that cluster (joblib's
+            dask backend); ``out_root`` must be on storage shared by this machine and every worker, at the same
+            path. None: local joblib workers.
 
     Returns:
         The dataset folder.
+
+    Raises:
+        UsageError: bad arguments, an existing dataset without ``resume``/``overwrite``, an unreachable scheduler,
+            workers whose software differs from this machine's (checked before anything is written).
+        ValidationError: the finished dataset fails validation, or a worker's shard is not visible here (the
+            output folder is not shared).
     """
     module = load_system(table, system_name).__name__
     if workers < 1:
         raise UsageError(f"--workers={workers} must be at least 1")
+    if scheduler is not None and backend is not None:
+        raise UsageError("scheduler and backend exclude each other (the scheduler implies joblib's dask backend)")
     out_dir = Path(out_root) / config.dataset_name
     check_writable(out_dir)
     if root_seed is None and resume and (out_dir / MANIFEST).exists():
@@ -229,7 +245,7 @@ def generate(
         print(f"root seed: {root_seed}")
     if root_seed < 0:
         raise UsageError(f"--seed={root_seed} must be non-negative")
-    tasks = plan(module, config, root_seed, out_dir, runs)
+    tasks = plan(module, config, root_seed, out_dir.absolute(), runs)  # absolute: workers write there
     base = {
         "schema": "dtsim.manifest", "schema_version": MANIFEST_SCHEMA_VERSION, "system": system_name,
         "dataset": config.dataset_name, "config": cfg.to_dict(config), "root_seed": root_seed,
@@ -237,21 +253,33 @@ def generate(
     }
     if runs is not None:
         base["runs"] = [int(runs[0]), int(runs[1])]
-    entries = _existing_entries(out_dir, base, resume, overwrite)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for stale in out_dir.glob("*.partial"):
-        stale.unlink()
-    todo = [t for t in tasks if t.shard_index not in entries]
-    _write_manifest(out_dir, base, entries, complete=False)
-    bar = tqdm(total=base["n_runs"], initial=sum(e["n_runs"] for e in entries.values()), unit="run",
-               desc=config.dataset_name, disable=not progress)
-    with bar:
-        parallel = Parallel(n_jobs=min(workers, max(1, len(todo))), backend=backend,
-                            return_as="generator_unordered")
-        for entry in parallel(delayed(make_shard)(t) for t in todo):
-            entries[entry["shard_index"]] = entry
-            _write_manifest(out_dir, base, entries, complete=False)
-            bar.update(entry["n_runs"])
+    with contextlib.ExitStack() as stack:
+        n_jobs, batch_size = None, "auto"
+        if scheduler is not None:
+            from dtsim import cluster
+
+            client = stack.enter_context(cluster.dask_backend(scheduler))
+            cluster.check_workers(client, versions.collect())
+            n_jobs, batch_size = -1, 1  # every worker thread of the cluster; one shard per Dask task
+        entries = _existing_entries(out_dir, base, resume, overwrite)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for stale in out_dir.glob("*.partial"):
+            stale.unlink()
+        todo = [t for t in tasks if t.shard_index not in entries]
+        _write_manifest(out_dir, base, entries, complete=False)
+        bar = tqdm(total=base["n_runs"], initial=sum(e["n_runs"] for e in entries.values()), unit="run",
+                   desc=config.dataset_name, disable=not progress)
+        with bar:
+            parallel = Parallel(n_jobs=n_jobs or min(workers, max(1, len(todo))), backend=backend,
+                                return_as="generator_unordered", batch_size=batch_size)
+            for entry in parallel(delayed(make_shard)(t) for t in todo):
+                if scheduler is not None and not (out_dir / entry["file"]).is_file():
+                    raise ValidationError(f"shard {entry['file']} written by a Dask worker is not in {out_dir} "
+                                          "here: the output path must be shared storage, at the same path on "
+                                          "the client and every worker")
+                entries[entry["shard_index"]] = entry
+                _write_manifest(out_dir, base, entries, complete=False)
+                bar.update(entry["n_runs"])
     _write_manifest(out_dir, base, entries, complete=True)
     problems = validate_dataset(out_dir)
     if problems:

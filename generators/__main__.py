@@ -7,6 +7,8 @@ Examples:
     python -m generators generate staubli_tx60 --preset paper --out data/ --resume
     python -m generators generate point_machine --preset paper --seed 0 --runs 4250:5000 \
         --set artefacts.emi=false --set dataset_name=emi_off --out data/point_machine_ablation
+    python -m generators generate staubli_tx60 --preset paper --seed 0 --out /shared/data \
+        --scheduler tcp://10.0.0.5:8786     # on a Dask cluster; /shared must be seen by every worker
 
 Bad input (unknown system or preset, out-of-range value, unwritable output) prints one line and exits with code 2,
 writing nothing.
@@ -34,7 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("system", help="registered system name (see 'list')")
     gen.add_argument("--preset", default="paper", help="config preset (default: paper)")
     gen.add_argument("--out", type=Path, default=Path("data"), help="parent folder (default: data/)")
-    gen.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    gen.add_argument("--workers", type=int, default=2, help="worker processes (default: 2; ignored with --scheduler)")
     gen.add_argument("--seed", type=int, default=None, help="root seed (default: drawn, printed and stored)")
     gen.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                      help="override one config field, e.g. --set runs_per_class=10 (repeatable)")
@@ -44,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--resume", action="store_true", help="keep finished shards, make the rest")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
+    gen.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                     help="run on the Dask cluster of this scheduler (joblib's dask backend); --out must be "
+                          "shared storage at the same path on every worker. Output identical to a local run")
     return parser
 
 
@@ -91,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         runs = _parse_runs(args.runs)
         started = time.perf_counter()
         out = generate(REGISTRY, args.system, config, args.out, root_seed=args.seed, workers=args.workers,
-                       resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress, runs=runs)
+                       resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress, runs=runs,
+                       scheduler=args.scheduler)
         print(f"wrote {out} in {time.perf_counter() - started:.1f} s (validated)")
         return 0
     except (UsageError, ValueError) as exc:

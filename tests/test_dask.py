@@ -1,0 +1,148 @@
+"""Generation on a real dask.distributed LocalCluster: same arrays as joblib, a killed worker or client survived."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import distributed
+import pytest
+from test_dataset import _assert_same_arrays, _manifest_shards
+
+from dtsim import config as cfg
+from dtsim.dataset import generate
+from dtsim.errors import UsageError
+from dtsim.registry import load_system, preset
+from dtsim.shards import validate_dataset
+from generators import REGISTRY
+from generators.__main__ import main as cli
+
+REPO = Path(__file__).resolve().parent.parent
+SYSTEM = "staubli_tx60"  # the fastest system
+TINY = preset(load_system(REGISTRY, SYSTEM), "tiny")
+MANY = ["runs_per_class=4", "runs_per_shard=7"]  # 196 runs in 28 shards: long enough to interrupt
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A LocalCluster of 2 worker processes (1 thread each), and a client to inspect it."""
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None,
+                                  silence_logs=40) as lc, distributed.Client(lc, set_as_default=False) as client:
+        client.wait_for_workers(2, timeout=60)
+        yield lc, client
+
+
+@pytest.fixture(scope="module")
+def many_reference(tmp_path_factory):
+    """The 28-shard dataset made locally with joblib (2 workers, seed 5): what every interrupted run must equal."""
+    root = tmp_path_factory.mktemp("many")
+    return generate(REGISTRY, SYSTEM, cfg.with_overrides(TINY, MANY), root, root_seed=5, workers=2,
+                    progress=False)
+
+
+def _shard_entries(folder: Path) -> list[tuple]:
+    manifest = json.loads((folder / "manifest.json").read_text())
+    return [(e["shard_index"], e["file"], e["first_run"], e["last_run"], e["n_runs"], e["label_counts"])
+            for e in manifest["shards"]]
+
+
+def _assert_complete_once(folder: Path, n_shards: int) -> None:
+    """Valid, every shard listed once, no partial file left, nothing but the shards and the manifest."""
+    assert validate_dataset(folder) == []
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["complete"] is True
+    indices = [e["shard_index"] for e in manifest["shards"]]
+    assert indices == list(range(n_shards))
+    runs = [r for e in manifest["shards"] for r in range(e["first_run"], e["last_run"] + 1)]
+    assert runs == list(range(manifest["n_runs"]))
+    assert sorted(p.name for p in folder.iterdir()) == sorted(["manifest.json", *(e["file"] for e in
+                                                                                  manifest["shards"])])
+
+
+def test_dask_generation_equals_the_joblib_one(cluster, tiny_datasets, tmp_path):
+    lc, _ = cluster
+    out = generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, progress=False, scheduler=lc.scheduler_address)
+    _assert_same_arrays(out, tiny_datasets[SYSTEM])
+    assert _shard_entries(out) == _shard_entries(tiny_datasets[SYSTEM])
+    _assert_complete_once(out, json.loads((out / "manifest.json").read_text())["n_shards"])
+
+
+def test_a_worker_killed_during_generation_is_survived(cluster, many_reference, tmp_path):
+    lc, client = cluster
+    result: dict[str, object] = {}
+
+    def run() -> None:
+        try:
+            result["out"] = generate(REGISTRY, SYSTEM, cfg.with_overrides(TINY, MANY), tmp_path, root_seed=5,
+                                     progress=False, scheduler=lc.scheduler_address)
+        except BaseException as exc:  # reported by the assertion below
+            result["error"] = exc
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    folder = tmp_path / SYSTEM
+    deadline = time.monotonic() + 60
+    victim = None
+    while victim is None and time.monotonic() < deadline and thread.is_alive():
+        if _manifest_shards(folder) >= 2:  # well under way
+            busy = [w for w, keys in client.processing().items() if keys]
+            victim = busy[0] if busy else None
+        time.sleep(0.01)
+    assert victim is not None, "no worker was busy to be killed"
+    killed_during = client.processing()[victim]
+    pid = client.run(os.getpid, workers=[victim])[victim]
+    shards_at_kill = _manifest_shards(folder)
+    os.kill(pid, signal.SIGKILL)  # the worker process, not its nanny: the nanny starts a fresh one
+    thread.join(timeout=120)
+    assert not thread.is_alive()
+    assert "error" not in result, result.get("error")
+    assert shards_at_kill < 28 and killed_during, "the kill must land while a shard was being made"
+    _assert_complete_once(folder, 28)
+    _assert_same_arrays(folder, many_reference)
+    assert _shard_entries(folder) == _shard_entries(many_reference)
+    client.wait_for_workers(2, timeout=60)  # the nanny replaced the killed worker
+
+
+def test_a_killed_client_is_finished_by_resume_on_the_cluster(cluster, many_reference, tmp_path):
+    lc, _ = cluster
+    command = [sys.executable, "-m", "generators", "generate", SYSTEM, "--preset", "tiny", "--seed", "5",
+               "--no-progress", "--scheduler", lc.scheduler_address, "--out", str(tmp_path)]
+    command += [a for o in MANY for a in ("--set", o)]
+    proc = subprocess.Popen(command, cwd=REPO, start_new_session=True)
+    deadline = time.monotonic() + 90
+    while _manifest_shards(tmp_path / SYSTEM) < 3 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = _manifest_shards(tmp_path / SYSTEM)
+    assert 3 <= done < 28, "the generation must be killed midway"
+    assert validate_dataset(tmp_path / SYSTEM) != []
+    resumed = subprocess.run(command + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert resumed.returncode == 0, resumed.stderr
+    _assert_complete_once(tmp_path / SYSTEM, 28)
+    _assert_same_arrays(tmp_path / SYSTEM, many_reference)
+
+
+@pytest.mark.parametrize("address", ["localhost:8786", "tcp://", "tcp://host", "http://host:1"])
+def test_malformed_scheduler_address_is_a_usage_error(tmp_path, capsys, address):
+    code = cli(["generate", SYSTEM, "--preset", "tiny", "--out", str(tmp_path), "--scheduler", address])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --scheduler")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unreachable_scheduler_is_a_usage_error_and_writes_nothing(tmp_path, monkeypatch):
+    from dtsim import cluster
+
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 2.0)
+    with pytest.raises(UsageError, match="cannot reach the Dask scheduler"):
+        generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, progress=False, scheduler="tcp://127.0.0.1:9",
+                 workers=2)
+    assert list(tmp_path.iterdir()) == []
