@@ -1,13 +1,14 @@
 # dtsim: `make datasets` (creates .venv if needed, then builds every system's paper preset into data/),
-# `make test`, `make bench`, `make lint`.
+# `make test`, `make bench`, `make lint`, `make reproduce` (QUICK=1: minutes, into results/quick/).
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.dtsim-installed
 SEED   ?= 0
 WORKERS ?= 2
+QUICK  ?=
 
-.PHONY: venv datasets test bench lint clean
+.PHONY: venv datasets test bench lint reproduce clean
 
 venv: $(STAMP)
 
@@ -27,8 +28,14 @@ datasets: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# Every benchmark -> results/bench.json and results/bench.md (the table the README quotes).
 bench: $(STAMP)
 	$(PY) -m benchmarks
+
+# Train and evaluate every study, then results/REPORT.md (needs `make datasets`). QUICK=1: reduced epochs and
+# seeds into results/quick/ (results/quick/REPORT.md, labelled QUICK); never touches a full run's results.
+reproduce: $(STAMP)
+	$(PY) -m training.reproduce $(if $(QUICK),--quick)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
+from pathlib import Path
 
 from dtsim.errors import UsageError
 
@@ -107,3 +108,86 @@ def check_workers(client: object, local: dict[str, object]) -> None:
         if diff:
             raise UsageError(f"Dask worker {worker} runs other software than this machine ({'; '.join(diff)}); "
                              "install the same dtsim checkout and environment on every worker")
+
+
+def compare_datasets(a: Path, b: Path) -> tuple[list[str], dict[str, int]]:
+    """Compare two dataset folders array by array (dtype, shape and raw bytes) and attribute by attribute.
+
+    Only the shards' ``created_utc`` and ``versions`` attributes may differ (when and from which commit a shard
+    was written); every array and every other attribute must be byte-identical.
+
+    Args:
+        a: one dataset folder.
+        b: the other.
+
+    Returns:
+        (differences, counts): one line per difference (empty when the datasets match) and the numbers of shards,
+        arrays and array bytes compared.
+    """
+    import h5py
+    import numpy as np
+
+    def raw(value: object) -> object:
+        return value.tobytes() if isinstance(value, np.ndarray) else value
+
+    def content(path: Path) -> dict[str, tuple]:
+        out: dict[str, tuple] = {}
+        with h5py.File(path, "r") as f:
+            def visit(name: str, obj: object) -> None:
+                attrs = {k: raw(v) for k, v in obj.attrs.items()}
+                if isinstance(obj, h5py.Dataset):
+                    out[name] = (str(obj.dtype), obj.shape, raw(obj[()]), attrs)
+                else:
+                    out[name] = ("group", None, None, attrs)
+            f.visititems(visit)
+            out["/"] = ("root", None, None, {k: raw(v) for k, v in f.attrs.items() if k not in PROVENANCE})
+        return out
+
+    problems: list[str] = []
+    counts = {"shards": 0, "arrays": 0, "bytes": 0}
+    names_a = sorted(p.name for p in Path(a).glob("shard_*.h5"))
+    names_b = sorted(p.name for p in Path(b).glob("shard_*.h5"))
+    if names_a != names_b:
+        return [f"shard files differ: {names_a} vs {names_b}"], counts
+    for name in names_a:
+        ca, cb = content(Path(a) / name), content(Path(b) / name)
+        counts["shards"] += 1
+        for key in sorted(ca.keys() | cb.keys()):
+            if key not in ca or key not in cb:
+                problems.append(f"{name}:{key} only in {'one' if key in ca else 'the other'} dataset")
+            elif ca[key] != cb[key]:
+                problems.append(f"{name}:{key} differs")
+            elif ca[key][0] not in ("group", "root"):
+                counts["arrays"] += 1
+                counts["bytes"] += len(ca[key][2]) if isinstance(ca[key][2], bytes) else 0
+    return problems, counts
+
+
+#: Shard attributes that record when and by which software a shard was written (not its content).
+PROVENANCE = ("created_utc", "versions")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dtsim.cluster compare A B``: exit 0 when two datasets hold byte-identical arrays, else 1."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m dtsim.cluster",
+                                     description="Compare two dataset folders (e.g. a Dask and a local run).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    cmp = sub.add_parser("compare", help="every array byte by byte, every attribute but created_utc/versions")
+    cmp.add_argument("a", type=Path)
+    cmp.add_argument("b", type=Path)
+    args = parser.parse_args(argv)
+    problems, counts = compare_datasets(args.a, args.b)
+    for line in problems[:20]:
+        print(line)
+    verdict = "DIFFER" if problems else "identical"
+    print(f"{args.a} vs {args.b}: {counts['shards']} shards, {counts['arrays']} arrays ({counts['bytes']} bytes): "
+          f"{verdict}" + (f" ({len(problems)} differences)" if problems else ""))
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -16,6 +16,8 @@ import pytest
 from test_dataset import _assert_same_arrays, _manifest_shards
 
 from dtsim import config as cfg
+from dtsim.cluster import compare_datasets
+from dtsim.cluster import main as cluster_main
 from dtsim.dataset import generate
 from dtsim.errors import UsageError
 from dtsim.registry import load_system, preset
@@ -31,8 +33,8 @@ MANY = ["runs_per_class=4", "runs_per_shard=7"]  # 196 runs in 28 shards: long e
 
 @pytest.fixture(scope="module")
 def cluster():
-    """A LocalCluster of 2 worker processes (1 thread each), and a client to inspect it."""
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None,
+    """A LocalCluster of 2 worker processes (1 thread each; dashboard on a free port), and a client to inspect it."""
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0",
                                   silence_logs=40) as lc, distributed.Client(lc, set_as_default=False) as client:
         client.wait_for_workers(2, timeout=60)
         yield lc, client
@@ -69,6 +71,8 @@ def test_dask_generation_equals_the_joblib_one(cluster, tiny_datasets, tmp_path)
     lc, _ = cluster
     out = generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, progress=False, scheduler=lc.scheduler_address)
     _assert_same_arrays(out, tiny_datasets[SYSTEM])
+    problems, counts = compare_datasets(out, tiny_datasets[SYSTEM])
+    assert problems == [] and counts["arrays"] > 0  # every array byte-identical, every attribute but provenance
     assert _shard_entries(out) == _shard_entries(tiny_datasets[SYSTEM])
     _assert_complete_once(out, json.loads((out / "manifest.json").read_text())["n_shards"])
 
@@ -146,3 +150,18 @@ def test_unreachable_scheduler_is_a_usage_error_and_writes_nothing(tmp_path, mon
         generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, progress=False, scheduler="tcp://127.0.0.1:9",
                  workers=2)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_compare_reports_a_changed_array(tiny_datasets, tmp_path, capsys):
+    import h5py
+
+    copy = tmp_path / SYSTEM
+    copy.mkdir()
+    for p in tiny_datasets[SYSTEM].iterdir():
+        (copy / p.name).write_bytes(p.read_bytes())
+    assert cluster_main(["compare", str(copy), str(tiny_datasets[SYSTEM])]) == 0
+    with h5py.File(copy / "shard_00000.h5", "r+") as f:
+        channels = f["runs"][sorted(f["runs"])[0]]["channels"]
+        channels[0, 0] = channels[0, 0] + 1.0
+    assert cluster_main(["compare", str(copy), str(tiny_datasets[SYSTEM])]) == 1
+    assert "differs" in capsys.readouterr().out
