@@ -1,4 +1,9 @@
-"""Run every benchmark and write results/bench.json plus a short table.
+"""Run every benchmark and write results/bench.json plus a short table (printed and in results/bench.md).
+
+Each system's benchmark runs in a fresh process, so its peak memory (the largest resident set of that process or
+of any worker it waited for) is its own. Inference latencies come from the point machine study's efficiency
+experiment (``results/point_machine/metrics.json``, else the quick run's): read, never retrained here. The wall
+times of the last ``make reproduce`` (QUICK or full) are quoted from its ``reproduce_steps.json`` when present.
 
 Example:
     python -m benchmarks                # all
@@ -8,38 +13,151 @@ Example:
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
+import multiprocessing
 import os
 import platform
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
-from benchmarks import armpi_fpv, point_machine, staubli_tx60
+from benchmarks.memory import run_one
+
+SYSTEMS = ("staubli_tx60", "point_machine", "armpi_fpv")
+#: Where the point machine study leaves its efficiency numbers (first found wins).
+LATENCY_SOURCES = ("results/point_machine/metrics.json", "results/quick/point_machine/metrics.json",
+                   "results/point_machine_quick/metrics.json")
+REPRODUCE_SOURCES = ("results/reproduce_steps.json", "results/quick/reproduce_steps.json")
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _memory_gib() -> float | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _latencies() -> dict[str, Any] | None:
+    for source in LATENCY_SOURCES:
+        try:
+            metrics = json.loads(Path(source).read_text())
+            efficiency = metrics["efficiency"]
+        except (OSError, json.JSONDecodeError, KeyError):
+            continue
+        models = {name: {"median_ms": m["inference"]["median_ms"], "p90_ms": m["inference"]["p90_ms"],
+                         "batched_ms_per_record": m["inference"]["batched_ms"],
+                         "n_parameters": m.get("n_parameters"), "size_mb": m.get("size_mb")}
+                  for name, m in efficiency.get("models", {}).items() if "inference" in m}
+        return {"source": source, "profile": efficiency.get("config", {}).get("profile"),
+                "cpu": efficiency.get("cpu"), "threads": efficiency.get("config", {}).get("threads"),
+                "models": models}
+    return None
+
+
+def _reproduce_times() -> dict[str, Any] | None:
+    for source in REPRODUCE_SOURCES:
+        try:
+            steps = json.loads(Path(source).read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        return {"source": source, "steps": {name: {"wall_s": r["wall_s"], "returncode": r["returncode"],
+                                                   "quick": r.get("quick", False)} for name, r in steps.items()}}
+    return None
+
+
+def markdown(results: dict[str, Any]) -> str:
+    """The short table of ``results`` (bench.json's content) in Markdown."""
+    m = results["machine"]
+    lines = ["# dtsim benchmarks", "",
+             f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores, "
+             f"{m['memory_gib']:.0f} GiB RAM, {m['os']}), Python {m['python']}"
+             f"{', paper presets skipped' if m['skip_paper'] else ''}.", "",
+             "| system | generator steps/s | bare `mj_step` steps/s | ratio | peak RSS MB (bench / largest child) |",
+             "|---|---|---|---|---|"]
+    for system in SYSTEMS:
+        if system not in results:
+            continue
+        s = results[system]
+        if "error" in s:
+            lines.append(f"| {system} | failed: {s['error']} | | | |")
+            continue
+        gen = s.get("generator_steps_per_s", s.get("generator_slider_steps_per_s"))
+        bare = s.get("bare_mj_step_steps_per_s", s.get("bare_mj_step_slider_steps_per_s"))
+        lines.append(f"| {system} | {gen:,.0f} | {bare:,.0f} | {s['generator_to_bare_ratio']:.2f} | "
+                     f"{s['bench_process_peak_rss_mb']:.0f} / {s['largest_worker_peak_rss_mb']:.0f} |")
+    walls = [(system, key, value) for system in SYSTEMS for key, value in results.get(system, {}).items()
+             if "wall_s" in key]
+    if walls:
+        lines += ["", "| dataset generation | wall time |", "|---|---|"]
+        lines += [f"| {system} {key.replace('_wall_s', '').replace('_', ' ')} | {value / 60:.1f} min |"
+                  for system, key, value in walls]
+    lat = results.get("inference_latency")
+    if lat:
+        lines += ["", f"Inference latency per record, point machine models ({lat['source']}, profile "
+                      f"{lat['profile']}, {lat['threads']} torch thread(s)):", "",
+                  "| model | median ms (batch 1) | p90 ms | ms/record at batch 256 | parameters | size MB |",
+                  "|---|---|---|---|---|---|"]
+        for name, v in lat["models"].items():
+            lines.append(f"| {name} | {v['median_ms']:.2f} | {v['p90_ms']:.2f} | {v['batched_ms_per_record']:.3f} | "
+                         f"{v['n_parameters'] if v['n_parameters'] is not None else '–'} | "
+                         f"{v['size_mb'] if v['size_mb'] is not None else '–'} |")
+    rep = results.get("reproduce_wall_times")
+    if rep:
+        lines += ["", f"Study wall times of the last `make reproduce` ({rep['source']}):", "",
+                  "| step | wall time | exit |", "|---|---|---|"]
+        lines += [f"| {name}{' (QUICK)' if r['quick'] else ''} | {r['wall_s'] / 60:.1f} min | {r['returncode']} |"
+                  for name, r in rep["steps"].items()]
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the benchmarks; returns the exit code."""
+    """Run the benchmarks; returns the exit code (1 when a system's benchmark failed)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--skip-paper", action="store_true", help="skip the paper-preset wall-time runs")
     parser.add_argument("--out", type=Path, default=Path("results/bench.json"))
+    parser.add_argument("--systems", default=",".join(SYSTEMS), help="comma-separated (default: all)")
     args = parser.parse_args(argv)
-    machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-               "python": platform.python_version()}
-    results = {"machine": machine, "staubli_tx60": staubli_tx60.bench(paper=not args.skip_paper),
-               "point_machine": point_machine.bench(paper=not args.skip_paper),
-               "armpi_fpv": armpi_fpv.bench(paper=not args.skip_paper)}
+    memory = _memory_gib()
+    machine = {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
+               "memory_gib": memory or 0.0, "os": f"{platform.system()} {platform.release()}",
+               "node": platform.node(), "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+               "skip_paper": args.skip_paper}
+    results: dict[str, Any] = {"machine": machine}
+    unknown = [s for s in args.systems.split(",") if s not in SYSTEMS]
+    if unknown:
+        print(f"error: unknown system(s) {', '.join(unknown)} (choose from {', '.join(SYSTEMS)})", file=sys.stderr)
+        return 2
+    failed = False
+    for system in args.systems.split(","):
+        print(f"[bench] {system} ...", flush=True)
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            try:
+                results[system] = pool.submit(run_one, system, not args.skip_paper).result()
+            except Exception as exc:  # one system's failure must not lose the others' numbers
+                results[system] = {"error": f"{type(exc).__name__}: {exc}"}
+                failed = True
+    results["inference_latency"] = _latencies()
+    results["reproduce_wall_times"] = _reproduce_times()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
-    print(f"\n{'benchmark':<44} {'value':>14}")
-    for system, numbers in results.items():
-        if system == "machine":
-            continue
-        for key, value in numbers.items():
-            print(f"{system + ' ' + key:<44} {value:>14.4g}" if isinstance(value, float) else
-                  f"{system + ' ' + key:<44} {value!s:>14}")
-    print(f"\nwritten to {args.out}")
-    return 0
+    table = markdown(results)
+    args.out.with_suffix(".md").write_text(table)
+    print("\n" + table)
+    print(f"written to {args.out} and {args.out.with_suffix('.md')}")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
