@@ -125,6 +125,10 @@ def _fmt(value: Any, spec: str = ".3f") -> str:
 # ------------------------------------------------------------------------------------------------ headline
 
 
+def _epochs(n: int) -> str:
+    return f"{n} epoch{'' if n == 1 else 's'}"
+
+
 def _gru_rows(root: Path) -> list[list[str]]:
     rows = []
     for model in ("gru", "lstm"):
@@ -136,7 +140,7 @@ def _gru_rows(root: Path) -> list[list[str]]:
                 continue
             rows.append([f"TX60 {model.upper()}", f"accuracy, {protocol}", _fmt(m["metrics"]["accuracy"]),
                          _fmt(m["paper"]["accuracy"]) if split == "window" else "–",
-                         f"{m['epochs_run']} epochs"])
+                         _epochs(m["epochs_run"])])
     return rows
 
 
@@ -151,7 +155,7 @@ def _armpi_rows(root: Path) -> list[list[str]]:
         det = sim["detection"]
         rows.append(["ArmPi twin (sim)", "F1 per sample, with RPU", _fmt(det["rpu"]["samples"]["f1"]),
                      _fmt(PAPER_RPU["f1"]), f"without RPU {_fmt(det['plain']['samples']['f1'])}; "
-                     f"{sim['training']['epochs_run']} epochs"])
+                     f"{_epochs(sim['training']['epochs_run'])}"])
     real = _json(root / "lstm_twin" / "real" / "metrics.json")
     if real is None:
         rows.append(["ArmPi twin (real)", "per-run F1 with RPU", "n/a (missing)", "", ""])
@@ -246,7 +250,7 @@ def _versions() -> list[list[str]]:
 
 
 def _embed(report: Path, root: Path, quick: bool) -> str:
-    """A study's own Markdown report, headings one level down, relative links rewritten from ``root``."""
+    """A study's own Markdown report, headings two levels down, relative links rewritten from ``root``."""
     text = report.read_text()
     rel = report.parent.relative_to(root).as_posix()
 
@@ -257,7 +261,7 @@ def _embed(report: Path, root: Path, quick: bool) -> str:
         return f"{match.group(1)}({rel}/{target})"
 
     text = re.sub(r"(!?\[[^\]]*\])\(([^)\s]+)\)", link, text)
-    text = re.sub(r"^(#+) ", lambda m: "#" + m.group(1) + " ", text, flags=re.MULTILINE)
+    text = re.sub(r"^(#+) ", lambda m: "##" + m.group(1) + " ", text, flags=re.MULTILINE)
     if quick:  # every table of a quick run carries the label in its first header cell
         lines = text.splitlines()
         for i in range(1, len(lines)):
