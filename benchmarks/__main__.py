@@ -82,7 +82,8 @@ def markdown(results: dict[str, Any]) -> str:
     m = results["machine"]
     lines = ["# dtsim benchmarks", "",
              f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores, "
-             f"{m['memory_gib']:.0f} GiB RAM, {m['os']}), Python {m['python']}"
+             f"{m['memory_gib']:.0f} GiB RAM, {m['os']}; 1-min load average {m['load_average_1min_at_start']:.1f} "
+             f"at the start), Python {m['python']}"
              f"{', paper presets skipped' if m['skip_paper'] else ''}.", "",
              "| system | generator steps/s | bare `mj_step` steps/s | ratio | peak RSS MB (bench / largest child) |",
              "|---|---|---|---|---|"]
@@ -112,7 +113,7 @@ def markdown(results: dict[str, Any]) -> str:
         for name, v in lat["models"].items():
             lines.append(f"| {name} | {v['median_ms']:.2f} | {v['p90_ms']:.2f} | {v['batched_ms_per_record']:.3f} | "
                          f"{v['n_parameters'] if v['n_parameters'] is not None else '–'} | "
-                         f"{v['size_mb'] if v['size_mb'] is not None else '–'} |")
+                         f"{'–' if v['size_mb'] is None else format(v['size_mb'], '.2f')} |")
     rep = results.get("reproduce_wall_times")
     if rep:
         lines += ["", f"Study wall times of the last `make reproduce` ({rep['source']}):", "",
@@ -134,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     machine = {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
                "memory_gib": memory or 0.0, "os": f"{platform.system()} {platform.release()}",
                "node": platform.node(), "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-               "skip_paper": args.skip_paper}
+               "skip_paper": args.skip_paper, "load_average_1min_at_start": os.getloadavg()[0]}
     results: dict[str, Any] = {"machine": machine}
     unknown = [s for s in args.systems.split(",") if s not in SYSTEMS]
     if unknown:
