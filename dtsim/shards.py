@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -99,14 +100,15 @@ def write_shard(path: Path, header: ShardHeader, shard_index: int, runs: list[Ru
     """Write ``runs`` (ordered by run index) as one shard at ``path``, atomically.
 
     Args:
-        path: final file name; ``path.partial`` is written first.
+        path: final file name; ``<path>.<pid>-<random>.partial`` is written first (a name of its own per
+            attempt, so a task that a cluster retried while the first attempt still runs never shares a file).
         header: dataset-level metadata.
         shard_index: position of this shard in the dataset.
         runs: the runs of this shard.
         splits: run index -> ``train`` / ``valid`` / ``test``.
     """
     runs = sorted(runs, key=lambda r: r.run_index)
-    partial = path.with_name(path.name + ".partial")
+    partial = path.with_name(f"{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial")
     with h5py.File(partial, "w") as f:
         f.attrs.update(
             {
