@@ -67,7 +67,9 @@ from training.point_machine_models import MODELS as DEEP_MODELS
 
 EXPERIMENTS = ("classification", "cross", "ablation", "efficiency", "degradation", "reduced", "report")
 ARTEFACTS = ("emi", "sags", "vibration", "temperature", "supply", "sensor")
-VARIANTS = (*ARTEFACTS, "all")
+#: The artefacts of the paper's Table 11 rows; variant ``four`` switches these four off together.
+TABLE11_ARTEFACTS = ("emi", "sags", "vibration", "temperature")
+VARIANTS = (*ARTEFACTS, "four", "all")
 #: Epoch limits of the profiles (classification; ``deg_*`` for degradation forecasting).
 PROFILES = {
     "paper": {"max_epochs": 150, "patience": 15, "deg_max_epochs": 150, "deg_patience": 15, "seeds": (0, 1, 2)},
@@ -362,8 +364,9 @@ def run_cross(cfg: Config) -> dict[str, Any]:
 
 
 def ablation_overrides(variant: str) -> list[str]:
-    """``--set`` assignments that switch off one artefact (or, for ``all``, every one)."""
-    return [f"artefacts.{a}=false" for a in (ARTEFACTS if variant == "all" else (variant,))]
+    """``--set`` assignments that switch off one artefact (``four``: the paper's four rows; ``all``: all six)."""
+    names = {"all": ARTEFACTS, "four": TABLE11_ARTEFACTS}.get(variant, (variant,))
+    return [f"artefacts.{a}=false" for a in names]
 
 
 def ensure_ablation_set(cfg: Config, variant: str, runs: tuple[int, int]) -> Path:

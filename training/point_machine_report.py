@@ -129,14 +129,15 @@ def table11(abl: dict) -> str:
                                    (f" ({paper.TABLE5['macro_f1'][m]:.3f})" if m in DEEP else "")
                                    for m in CLASSIFIERS]]
     names = {"emi": "EMI", "sags": "Voltage sags", "vibration": "Vibration", "temperature": "Temperature",
-             "supply": "Supply fluctuation", "sensor": "Sensor noise and quantisation", "all": "All artefacts"}
-    order = ("emi", "sags", "vibration", "temperature", "supply", "sensor", "all")
+             "supply": "Supply fluctuation", "sensor": "Sensor noise and quantisation",
+             "four": "EMI + sags + vibration + temperature", "all": "All artefacts (all six)"}
+    order = ("emi", "sags", "vibration", "temperature", "supply", "sensor", "four", "all")
     for variant, body in sorted(abl["variants"].items(), key=lambda kv: order.index(kv[0])):
         cells = []
         for m in CLASSIFIERS:
             d = body["models"][m]["delta_macro_f1"]
             text = f"{d['mean']:+.3f}" + (f" ± {d['std']:.3f}" if d["n"] > 1 else "")
-            ref = paper.TABLE11.get(variant, {}).get(m)
+            ref = paper.TABLE11.get("all" if variant == "four" else variant, {}).get(m) if m in DEEP else None
             cells.append(text + (f" ({ref:+.3f})" if ref is not None else ""))
         rows.append([names[variant]] + cells)
     if "all" in abl["variants"]:
@@ -228,7 +229,9 @@ def write_report(cfg: Any) -> Path:
         text += [table11(abl), f"\n{abl['n_records']} test records (run indices {abl['runs'][0]}–"
                  f"{abl['runs'][1] - 1}), each regenerated with the artefact off and everything else of the record "
                  "unchanged. ΔF1 = F1 on the regenerated records − F1 on the originals, per seed, then mean ± std. "
-                 "Supply fluctuation and sensor noise are ours beyond the paper's rows.\n"]
+                 "Supply fluctuation, sensor noise and the four-artefact row are ours beyond the paper's rows; the "
+                 "paper's \"All artefacts\" value is shown beside both combined rows, since the paper does not say "
+                 "which artefacts its \"all\" covers.\n"]
     else:
         text.append("not run.\n")
     (out / "report.md").write_text("\n".join(text))
