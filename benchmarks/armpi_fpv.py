@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import tempfile
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from dtsim.dataset import generate
+from benchmarks.preset import paper_preset
 from dtsim.seeding import run_rng
-from dtsim.shards import load_manifest
-from generators import REGISTRY
 from generators import armpi_fpv as arm
 
 #: A short session (10 tasks, about 100 s of robot time, 52,000 physics steps) keeps the benchmark quick.
@@ -57,12 +53,5 @@ def bench(paper: bool = True) -> dict[str, float]:
     out = {"bare_mj_step_steps_per_s": bare, "generator_steps_per_s": generator,
            "generator_to_bare_ratio": generator / bare, "seconds_per_10_task_session": per_run}
     if paper:
-        with tempfile.TemporaryDirectory() as tmp:
-            started = time.perf_counter()
-            folder = generate(REGISTRY, "armpi_fpv", arm.PAPER, Path(tmp), root_seed=0, workers=2, progress=False)
-            out["paper_preset_wall_s_2_workers"] = time.perf_counter() - started
-            manifest = load_manifest(folder)
-            out["paper_preset_samples"] = float(sum(sum(s["label_counts"]["steps"].values())
-                                                    for s in manifest["shards"]))
-            out["paper_preset_mb"] = sum(p.stat().st_size for p in folder.iterdir()) / 1e6
+        out.update(paper_preset("armpi_fpv", arm.PAPER))
     return {k: float(np.float64(v)) for k, v in out.items()}

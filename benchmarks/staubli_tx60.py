@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import tempfile
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from dtsim.dataset import generate
+from benchmarks.preset import paper_preset
 from dtsim.seeding import run_rng
-from generators import REGISTRY
 from generators import staubli_tx60 as tx
 
 
@@ -62,10 +59,5 @@ def bench(paper: bool = True) -> dict[str, float]:
     out = {"bare_mj_step_steps_per_s": bare, "generator_steps_per_s": generator,
            "generator_to_bare_ratio": generator / bare, "seconds_per_run": per_run}
     if paper:
-        with tempfile.TemporaryDirectory() as tmp:
-            started = time.perf_counter()
-            folder = generate(REGISTRY, "staubli_tx60", tx.PAPER, Path(tmp), root_seed=0, workers=2, progress=False)
-            out["paper_preset_wall_s_2_workers"] = time.perf_counter() - started
-            out["paper_preset_runs"] = float(tx.Generator(tx.PAPER).n_runs)
-            out["paper_preset_mb"] = sum(p.stat().st_size for p in folder.iterdir()) / 1e6
+        out.update(paper_preset("staubli_tx60", tx.PAPER))
     return {k: float(np.float64(v)) for k, v in out.items()}

@@ -39,6 +39,7 @@ from mujoco import rollout
 from dtsim import thermal
 from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
 from dtsim.dataset import chronological_splits
+from dtsim.mjcf import compiled_xml
 from dtsim.run import Channel, ClassInfo, Run
 
 SYSTEM = "armpi_fpv"
@@ -350,7 +351,7 @@ class Generator:
 
     def model_xml(self) -> str:
         """The compiled scene as MJCF text (stored in every shard)."""
-        return _scene_xml()
+        return compiled_xml(str(SCENE))
 
     def _n_events(self, run_index: int) -> int:
         """Fault events of a session: the test sessions share ``n_events`` round-robin."""
@@ -507,13 +508,6 @@ def figure(out_dir: Path, seed: int = 0, tasks: int = 12) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-@functools.lru_cache(maxsize=1)
-def _scene_xml() -> str:
-    spec = mujoco.MjSpec.from_file(str(SCENE))
-    spec.compile()
-    return spec.to_xml()
 
 
 class Simulator:

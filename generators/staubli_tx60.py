@@ -27,6 +27,7 @@ from mujoco import rollout
 
 from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
 from dtsim.kinematics import OPWParameters, opw_ik
+from dtsim.mjcf import compiled_xml
 from dtsim.run import Channel, ClassInfo, Run
 from dtsim.seeding import run_rng
 
@@ -177,7 +178,7 @@ class Generator:
 
     def model_xml(self) -> str:
         """The compiled scene as MJCF text (stored in every shard)."""
-        return _scene_xml()
+        return compiled_xml(str(SCENE))
 
     # ------------------------------------------------------------------ physics
     @functools.cached_property
@@ -260,13 +261,6 @@ class Generator:
                           "tool_rotation": tool.tolist(), "side_time_fractions": [s.tolist() for s in side_times]}
                 return params, q_ref
         raise RuntimeError("could not draw a reachable square trajectory in 100 attempts; check trajectory ranges")
-
-
-@functools.lru_cache(maxsize=1)
-def _scene_xml() -> str:
-    spec = mujoco.MjSpec.from_file(str(SCENE))
-    spec.compile()
-    return spec.to_xml()
 
 
 class Simulator:
