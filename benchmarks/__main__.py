@@ -24,22 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.memory import run_one
+from dtsim import versions
 
 SYSTEMS = ("staubli_tx60", "point_machine", "armpi_fpv")
 #: Where the point machine study leaves its efficiency numbers (first found wins).
 LATENCY_SOURCES = ("results/point_machine/metrics.json", "results/quick/point_machine/metrics.json",
                    "results/point_machine_quick/metrics.json")
 REPRODUCE_SOURCES = ("results/reproduce_steps.json", "results/quick/reproduce_steps.json")
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _memory_gib() -> float | None:
@@ -132,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--systems", default=",".join(SYSTEMS), help="comma-separated (default: all)")
     args = parser.parse_args(argv)
     memory = _memory_gib()
-    machine = {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
+    machine = {"cpu": versions.cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
                "memory_gib": memory or 0.0, "os": f"{platform.system()} {platform.release()}",
                "node": platform.node(), "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
                "skip_paper": args.skip_paper, "load_average_1min_at_start": os.getloadavg()[0]}

@@ -445,7 +445,7 @@ def run_efficiency(cfg: Config) -> dict[str, Any]:
     curves = load_curves(Path(cfg.data), cfg.cache_dir, cfg.n_samples)
     test = curves.part("test")
     trained = _read_json(cfg, "classification")["models"]
-    result: dict[str, Any] = {"config": asdict(cfg), "threads": torch.get_num_threads(), "cpu": _cpu_name(),
+    result: dict[str, Any] = {"config": asdict(cfg), "threads": torch.get_num_threads(), "cpu": versions.cpu_model(),
                               "models": {}}
     for name in classical.CLASSIFIERS:
         timing = classical.latency_ms(load_model(cfg, name, 1.0, None), test.features, cfg.latency_records)
@@ -464,16 +464,6 @@ def run_efficiency(cfg: Config) -> dict[str, Any]:
         _log(f"efficiency {name}: {timing['median_ms']:.2f} ms per record (batch 1)")
     _write_json(cfg.out_dir / "efficiency.json", result)
     return result
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 # ---------------------------------------------------------------------------------------------- degradation
