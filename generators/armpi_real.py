@@ -72,6 +72,12 @@ class Config:
             raise ValueError("runs must name at least one recording folder")
         check_range("runs_per_shard", self.runs_per_shard, 1, 100_000)
         check_fractions("split_fractions", self.split_fractions)
+
+    def check_source(self) -> None:
+        """Raise ``ValueError`` unless the recordings are there.
+
+        Checked when generating, not when configuring, so that the presets exist on machines without them.
+        """
         root = self.root
         if not root.is_dir():
             raise ValueError(f"source_dir {str(root)!r} is not a folder (set it with --set source_dir=PATH)")
@@ -91,7 +97,7 @@ class Config:
 
 
 class _Presets(Mapping):
-    """Presets built on first use, so that importing the module never needs the recordings."""
+    """The presets (the tiny one points at the recordings vendored with the tests)."""
 
     _runs = {"paper": DEFAULT_RUNS, "tiny": tuple(DEFAULT_RUNS[i] for i in (3, 5, 9, 15, 16, 17))}
 
@@ -199,7 +205,8 @@ class Generator:
     """Imports recordings as runs (deterministic: the run's random stream is not used)."""
 
     def __init__(self, config: Config):
-        """Describe channels and classes like the simulator does."""
+        """Describe channels and classes like the simulator does; the recordings must be present."""
+        config.check_source()
         self.config = config
         self.n_runs = config.n_runs
         self.dt = 0.1
