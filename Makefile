@@ -19,11 +19,14 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install -q -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
+# Every dataset is attempted; a failure (e.g. armpi_real without ../shared/real/armpi) is reported and makes the
+# target fail at the end, after the others are built.
 datasets: $(STAMP)
-	$(PY) -m generators list --datasets | while read system preset; do \
+	@$(PY) -m generators list --datasets | { failed=""; while read system preset; do \
+	  echo "== $$system $$preset"; \
 	  $(PY) -m generators generate $$system --preset $$preset --out data --workers $(WORKERS) --seed $(SEED) \
-	    --resume || exit $$?; \
-	done
+	    --resume || failed="$$failed $$system/$$preset"; \
+	done; if [ -n "$$failed" ]; then echo "make datasets: failed:$$failed" >&2; exit 2; fi; }
 
 test: $(STAMP)
 	$(PY) -m pytest -q
