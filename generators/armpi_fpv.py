@@ -51,6 +51,10 @@ PARAMS_FILE = Path(__file__).resolve().parent / "armpi_fpv_params.json"
 SERVO_IDS = (1, 2, 3, 4, 5, 6)
 ACTUATOR_IDS = (6, 5, 4, 3, 2, 1)
 JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "r_joint")
+#: Columns of an MJCF-ordered (servo_6 ... servo_1) array taken in servo-ID order 1..6.
+ID_ORDER = np.array([ACTUATOR_IDS.index(k) for k in SERVO_IDS])
+#: Torque constant at the joint: the 1.5 N m torque limit at the 4 A stall current of the LX series (armpi.md 5).
+KT_NM_PER_A = 0.375
 #: One servo position unit: 240 deg / 1000 (armpi.md section 2, source A4).
 UNIT_RAD = math.radians(0.24)
 #: q = SIGN * (u - 500) * 0.24 deg for servos 6..2 (armpi.md section 2: 5, 4, 3 from the recorded grasp poses;
@@ -183,7 +187,7 @@ class Electrical:
     v_noise_mv: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["v_noise_mv"]))
     sag_mv_per_a: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["sag_mv_per_a"]))
     level_sd_mv: float = field(default_factory=lambda: _fitted()["level_sd_mv"])
-    kt_nm_per_a: float = 0.375  # 1.5 N m torque limit at the 4 A stall current of the LX series (armpi.md 5)
+    kt_nm_per_a: float = KT_NM_PER_A
     ambient_c: tuple[float, float] = field(default_factory=lambda: (_fitted()["lab_ambient_c"] - 2.0,
                                                                     _fitted()["lab_ambient_c"] + 2.0))
     initial_mean_c: tuple[float, ...] = field(default_factory=lambda: tuple(_fitted()["initial_mean_c"]))
@@ -526,6 +530,7 @@ class Simulator:
         self.damping = m.dof_damping[self.dof].copy()  # back-EMF damping, N m s / rad
         self.grasp = m.equality("grasp").id
         self.lock = m.equality("base_lock").id
+        self.mimic = m.equality("gripper_mimic").id
         self.cube = m.body("cube").id
         self.cube_geom = m.geom("cube").id
         self.gripper = m.body("gripper_base").id
@@ -538,8 +543,6 @@ class Simulator:
         sensor_names = [f"q_{k}" for k in ACTUATOR_IDS] + [f"qd_{k}" for k in ACTUATOR_IDS] + [
             f"f_{k}" for k in ACTUATOR_IDS]
         self.sensor_adr = np.array([m.sensor_adr[m.sensor(s).id] for s in sensor_names])
-        # ID order (1..6) from MJCF order (servo_6..servo_1).
-        self.to_ids = np.array([ACTUATOR_IDS.index(k) for k in SERVO_IDS])
 
     # ------------------------------------------------------------------ targets
     def _draw_place(self, rng: np.random.Generator, start_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -616,11 +619,11 @@ class Simulator:
         d.qpos[self.cube_qadr + 3:self.cube_qadr + 7] = [1.0, 0.0, 0.0, 0.0]
         d.ctrl[self.actuators] = q_target
         d.eq_active[:] = 0
-        d.eq_active[m.equality("gripper_mimic").id] = 1
+        d.eq_active[self.mimic] = 1
         mujoco.mj_step(m, d, nstep=int(round(cfg.settle_s / cfg.physics_dt_s)))
         rest_sensors = d.sensordata[self.sensor_adr].copy()
         rest_tau = rest_sensors[12:18] - self.damping * rest_sensors[6:12]
-        rest_heat = (alpha * rest_tau**2 + idle)[self.to_ids]
+        rest_heat = (alpha * rest_tau**2 + idle)[ID_ORDER]
         d.time = 0.0
         state = np.empty(mujoco.mj_stateSize(m, self.state_spec))
         mujoco.mj_getState(m, d, state, self.state_spec)
@@ -663,7 +666,7 @@ class Simulator:
                 m.geom_contype[self.cube_geom] = 0 if weld else 1
                 control = np.zeros((n, m.nu + m.neq))
                 control[:, self.actuators] = ctrl
-                control[:, m.nu + m.equality("gripper_mimic").id] = 1.0
+                control[:, m.nu + self.mimic] = 1.0
                 control[:, m.nu + self.grasp] = 1.0 if weld else 0.0
                 cuts = [0, n]
                 for a, b in stall_steps:
@@ -690,8 +693,8 @@ class Simulator:
         heat = (alpha * tau_em**2 + idle).reshape(n_samples, stride, 6).mean(axis=1)
         current = np.abs(tau_em[::stride]) / el.kt_nm_per_a
         q_rec = q[::stride]
-        return {"q": q_rec, "q_ids": q_rec[:, self.to_ids], "heat": heat[:, self.to_ids],
-                "current": current[:, self.to_ids], "rest_heat": rest_heat, "tasks": tasks}
+        return {"q": q_rec, "q_ids": q_rec[:, ID_ORDER], "heat": heat[:, ID_ORDER],
+                "current": current[:, ID_ORDER], "rest_heat": rest_heat, "tasks": tasks}
 
     def _attach(self, state: np.ndarray) -> None:
         """Set the grasp weld's relative pose to the current gripper-cube pose, so switching it on moves nothing."""

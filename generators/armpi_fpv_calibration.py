@@ -48,7 +48,7 @@ def load_normal_runs(root: Path) -> list[dict]:
         dicts with ``name``, ``activity``, ``time`` (n,) s, ``position`` (n, 6) units, ``temperature`` (n, 6) degC,
         ``voltage`` (n, 6) mV, columns = servo IDs 1..6.
     """
-    descriptions = real._descriptions(root)
+    descriptions = real.descriptions(root)
     runs = []
     for folder in real.DEFAULT_RUNS:
         name = Path(folder).name
@@ -77,7 +77,6 @@ class Replay:
         self.dof = np.array([m.jnt_dofadr[m.joint(j).id] for j in arm.JOINTS])
         self.damping = m.dof_damping[self.dof]
         self.mimic = m.jnt_qposadr[m.joint("l_joint").id]
-        self.to_ids = np.array([arm.ACTUATOR_IDS.index(k) for k in arm.SERVO_IDS])
 
     def torques(self, units: np.ndarray) -> np.ndarray:
         """Electromagnetic torque of every servo along a recorded motion.
@@ -106,7 +105,7 @@ class Replay:
             d.qacc[self.dof] = qdd[k]
             mujoco.mj_inverse(m, d)
             out[k] = d.qfrc_inverse[self.dof] - self.damping * qd[k]
-        out = out[:, self.to_ids]
+        out = out[:, arm.ID_ORDER]
         # The gripper servo pushes against its open stop in the rest pose (the recordings show servo 1 heating
         # while it sits at u < 120); the generator commands the same push (task.open_push_rad), so add it here.
         gripper = m.actuator("servo_1").id
@@ -162,7 +161,7 @@ def fit_supply(runs: list[dict], kt: float) -> dict:
     residual standard deviation per servo (mV, the read noise).
     """
     n_runs = len(runs)
-    blocks, targets = [], []
+    blocks, targets, servo = [], [], []
     for i, r in enumerate(runs):
         current = np.abs(r["tau"]).sum(axis=1) / kt
         for j in range(6):
@@ -172,20 +171,13 @@ def fit_supply(runs: list[dict], kt: float) -> dict:
             x[:, n_runs + 6 + j] = -current
             blocks.append(x)
             targets.append(r["voltage"][:, j])
-    design, target = np.concatenate(blocks), np.concatenate(targets)
+            servo.append(np.full(current.size, j))
+    design, target, servo = np.concatenate(blocks), np.concatenate(targets), np.concatenate(servo)
     design[:, n_runs] = 0.0  # servo 1's offset is 0: the levels carry it
     coef, *_ = np.linalg.lstsq(design, target, rcond=None)
     resid = target - design @ coef
     levels, offsets, sags = coef[:n_runs], coef[n_runs:n_runs + 6], coef[n_runs + 6:]
-    sizes = [r["voltage"].shape[0] for r in runs]
-    noise = np.zeros(6)
-    start = 0
-    per_servo = [[] for _ in range(6)]
-    for n in sizes:
-        for j in range(6):
-            per_servo[j].append(resid[start:start + n])
-            start += n
-    noise = np.array([np.concatenate(p).std() for p in per_servo])
+    noise = np.array([resid[servo == j].std() for j in range(6)])
     return {"v_nom_mv": levels.mean() + offsets, "sag_mv_per_a": np.maximum(sags, 0.0), "v_noise_mv": noise,
             "level_sd_mv": float(levels.std()), "levels_mv": levels}
 
@@ -245,7 +237,7 @@ def calibrate(root: Path, out_dir: Path, write_params: bool = True) -> dict:
     fit_runs = [r for r in runs if r["name"] not in HELD_OUT]
     test_runs = [r for r in runs if r["name"] in HELD_OUT]
     params, result = fit_thermal(fit_runs)
-    kt = arm.Electrical.__dataclass_fields__["kt_nm_per_a"].default
+    kt = arm.KT_NM_PER_A
     supply = fit_supply(fit_runs, kt)
 
     def rmse(group: list[dict]) -> dict:

@@ -178,7 +178,7 @@ def _fill(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def _descriptions(root: Path) -> dict[str, str]:
+def descriptions(root: Path) -> dict[str, str]:
     """Run folder name -> description, from the tables of SOURCE.md (empty when absent)."""
     path = root / "SOURCE.md"
     if not path.is_file():
@@ -219,7 +219,7 @@ class Generator:
             self.channels += [Channel(f"{quantity}_{k}", unit, f"servo {k} {what}, recorded (glitches filled)",
                                       f"data_motor_{k}.csv:{quantity}", quantity) for k in SERVO_IDS]
         self.default_inputs = [c.name for c in self.channels]
-        self._descriptions = _descriptions(config.root)
+        self._descriptions = descriptions(config.root)
 
     def class_of(self, run_index: int) -> int:
         """1 when the recording has a labelled motor-6 fault (reads the file's label column)."""
