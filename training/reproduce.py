@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import fcntl
 import importlib
 import json
 import os
@@ -125,7 +126,7 @@ def run_pieces(selected: list[Piece], root: Path, quick: bool) -> dict[str, dict
     """
     logs = root / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    records, ran = _json(logs / "pieces.json") or {}, {}
+    ran: dict[str, dict[str, Any]] = {}
     for piece in selected:
         if piece_status(piece, root, quick)[0]:
             print(f"[reproduce] {piece.name}: up to date", flush=True)
@@ -140,11 +141,22 @@ def run_pieces(selected: list[Piece], root: Path, quick: bool) -> dict[str, dict
                                   env={**os.environ, "MPLBACKEND": "Agg"}).returncode
         wall = time.perf_counter() - t0
         print(f"[reproduce] {piece.name}: exit {code} after {wall / 60:.1f} min", flush=True)
-        records[piece.name] = {"command": " ".join(["python", *cmd[1:]]), "returncode": code, "wall_s": wall,
-                               "log": str(log.relative_to(root)), "started": started, "quick": quick}
-        ran[piece.name] = records[piece.name]
-        (logs / "pieces.json").write_text(json.dumps(records, indent=1, sort_keys=True) + "\n")
+        ran[piece.name] = {"command": " ".join(["python", *cmd[1:]]), "returncode": code, "wall_s": wall,
+                           "log": str(log.relative_to(root)), "started": started, "quick": quick}
+        _merge_record(logs / "pieces.json", piece.name, ran[piece.name])
     return ran
+
+
+def _merge_record(path: Path, name: str, record: dict[str, Any]) -> None:
+    """Merge one piece's record into ``pieces.json`` under an exclusive lock, re-reading the file first.
+
+    So two ``reproduce`` calls running different pieces side by side keep each other's records.
+    """
+    with (path.parent / ".pieces.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        records = _json(path) or {}
+        records[name] = record
+        mechanism.write_json(path, records)
 
 
 def _json(path: Path) -> Any:
