@@ -87,15 +87,16 @@ def _fault(labels: np.ndarray, kind: str, events: list[tuple[int, int]] | None) 
     return out
 
 
-def make_sim(root: Path, n_steps: int = 260) -> Path:
+def make_sim(root: Path, n_steps: int = 260, name: str = "armpi_fpv", system: str = "armpi_fpv",
+             seed: int = 0) -> Path:
     """6 chronological sessions: 4 train, 1 valid, 1 test (two faults); test voltages offset by +1000 mV."""
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     runs, splits = [], ["train"] * 4 + ["valid", "test"]
     for i, split in enumerate(splits):
         events = [(80, 30), (180, 25)] if split == "test" else []
         x, y = _session(rng, n_steps, 1000.0 if split == "test" else 0.0, events)
         runs.append(Run(i, np.arange(n_steps) * DT, x, y, int(y.any()), _fault(y, "eq1", events)))
-    return _write_dataset(root / "armpi_fpv", "armpi_fpv", runs, splits)
+    return _write_dataset(root / name, system, runs, splits)
 
 
 def make_real(root: Path) -> Path:
@@ -195,6 +196,22 @@ def test_cumulative_rpu_equals_a_naive_recursive_loop_and_keeps_alarming_through
     # Without RPU the contaminated inputs catch up after ~10 samples; with RPU the replaced inputs hold the twin down.
     assert alarm_p[100:160].sum() < 20 and alarm_r[100:160].sum() == 60
     assert np.array_equal(x[:, 2], temp)  # the caller's inputs are never modified
+
+
+def test_both_rpu_rules_handle_alarms_up_to_the_last_step():
+    # Alarms that stop shortly before the run ends: the windows they dirty would reach past the run.
+    n = 120
+    rng = np.random.default_rng(4)
+    temp = 30.0 + rng.normal(0, 0.05, n)
+    temp[95:105] += 5.0
+    x = np.stack([rng.normal(size=n), rng.normal(size=n), temp], axis=1)
+    pred, alarm = rpu.detect_run(x, temp, 2, 1.0, _persistence, lambda v: v, rpu=True, rule="cumulative")
+    naive_pred, naive_alarm = _naive_rpu(x, temp, 2, 1.0)
+    np.testing.assert_allclose(pred, naive_pred, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(alarm, naive_alarm)
+    assert alarm[95:105].all() and not alarm[-1]
+    paper_pred, paper_alarm = rpu.detect_run(x, temp, 2, 1.0, _persistence, lambda v: v, rpu=True, rule="paper")
+    assert paper_alarm[95:105].all() and np.isfinite(paper_pred[39:]).all()
 
 
 def _naive_paper_rpu(x, truth, column, threshold, predict):
@@ -349,8 +366,11 @@ TINY = ["--max-epochs", "2", "--set", "hidden=8", "--set", "layers=2", "--no-pro
 def study(tmp_path_factory):
     root = tmp_path_factory.mktemp("lstm_twin")
     sim, real = make_sim(root), make_real(root)
+    stall = make_sim(root, name="armpi_fpv_stall", seed=5)
+    real_eq1 = make_sim(root, name="armpi_real_eq1", system="armpi_real", seed=6)
     out = root / "results"
-    code = cli.main(["--data", str(sim), "--real", str(real), "--out", str(out), "--experiment", "all", *TINY])
+    code = cli.main(["--data", str(sim), "--real", str(real), "--stall", str(stall), "--real-eq1", str(real_eq1),
+                     "--out", str(out), "--experiment", "all", *TINY])
     return code, sim, real, out
 
 
@@ -375,7 +395,9 @@ def test_main_writes_metrics_figures_checkpoints_and_summary(study):
     r = json.loads((out / "real" / "metrics.json").read_text())
     assert r["runs"] == {"normal": [0, 1, 2, 3, 4], "motor6_fault": [5, 6], "too_short": [8]}
     assert [s["threshold_source"] for s in r["settings"]] == [
-        "held-out normal fold (3-fold CV by run)", "sim validation set", "real normal runs (all)"]
+        "held-out normal fold (3-fold CV by run)", "sim validation set", "real normal runs (all)",
+        "fine-tuned: held-out normal fold (3-fold CV by run)"]
+    assert r["settings"][3]["folds"] == r["settings"][0]["folds"]  # (iii) uses (i)'s folds
     folds = r["settings"][0]["folds"]
     assert sorted(sum(folds, [])) == [0, 1, 2, 3, 4] and len(folds) == 3
     for info in r["settings"][0]["training"]:  # cross-validated by run: held-out runs never trained on
@@ -386,6 +408,24 @@ def test_main_writes_metrics_figures_checkpoints_and_summary(study):
     assert (out / "real" / "per_run_f1.png").exists() and (out / "real" / "fold_2" / "checkpoint.pt").exists()
     summary = (out / "summary.md").read_text()
     assert "| f1 |" in summary and "88.94 %" in summary and "0.68 +- 0.25" in summary and "QUICK" not in summary
+    assert "Simulated base stall" in summary and "Eq. 1 injected" in summary and "(iii)" in summary
+
+
+def test_stall_scores_the_sim_twin_unchanged_and_real_eq1_trains_its_own(study):
+    _, sim, _, out = study
+    sim_m = json.loads((out / "sim" / "metrics.json").read_text())
+    stall = json.loads((out / "sim_stall" / "metrics.json").read_text())
+    assert stall["threshold"]["used"] == sim_m["threshold"]["used"]  # epsilon_max from the sim validation set
+    assert stall["twin"]["training"] == sim_m["training"] and not (out / "sim_stall" / "checkpoint.pt").exists()
+    assert stall["detection"]["rpu_paper"]["events"]["n_events"] == 2 and stall["windows"]["test"] == 221
+    eq1 = json.loads((out / "real_eq1" / "metrics.json").read_text())
+    assert eq1["dataset"]["system"] == "armpi_real" and eq1["training"]["epochs_run"] == 2
+    assert eq1["piece"]["manifest_sha256"].keys() == {"real_eq1"} and stall["piece"]["manifest_sha256"].keys() == {
+        "sim", "stall"}
+    assert eq1["threshold"]["used"] != sim_m["threshold"]["used"] or eq1["standardisation"] != sim_m["standardisation"]
+    ft = torch.load(out / "real" / "finetune_fold_0" / "checkpoint.pt", weights_only=False)
+    ck = torch.load(out / "sim" / "checkpoint.pt", weights_only=False)
+    np.testing.assert_array_equal(ft["scaler_mean"], ck["scaler_mean"])  # fine-tuning keeps the sim scaling
 
 
 def test_standardisation_comes_from_the_training_runs_only(study):

@@ -1,15 +1,20 @@
 """Command line of the LSTM twin study: ``python -m training.lstm_twin [options]``.
 
 Experiments (``--experiment``):
-    sim     ``data/armpi_fpv``: the runs' chronological train/valid/test split attributes (7 : 1.5 : 1.5 by session);
-            faults only in the test sessions.
-    real    ``data/armpi_real``: score the runs whose motor-6 temperature carries labelled faults, (i) with twins
-            trained on the real normal runs, K-fold cross-validated by run (epsilon_max from the held-out normal
-            fold), (ii) with the sim model and its standardisation (epsilon_max from the sim validation set, and
-            from the real normal runs' residuals). Needs ``<out>/sim/checkpoint.pt`` for (ii).
-    all     sim, then real.
+    sim        ``data/armpi_fpv``: the runs' chronological train/valid/test split attributes (7 : 1.5 : 1.5 by
+               session); Eq. 1 faults only in the test sessions.
+    sim_stall  ``data/armpi_fpv_stall``: the sim twin, unchanged (weights, standardisation, epsilon_max), on the
+               test sessions of the simulated base stall. Needs ``<out>/sim/checkpoint.pt``.
+    real_eq1   ``data/armpi_real_eq1``: the paper's protocol on the real robot (a twin trained on the real normal
+               runs' train split, Eq. 1 injected into the test runs).
+    real       ``data/armpi_real``: score the runs whose motor-6 temperature carries labelled faults, (i) with twins
+               trained on the real normal runs, K-fold cross-validated by run (epsilon_max from the held-out normal
+               fold), (ii) with the sim model and its standardisation (epsilon_max from the sim validation set, and
+               from the real normal runs' residuals), (iii) with the sim model fine-tuned on each fold (same folds;
+               ``--set finetune=false`` leaves it out). Needs ``<out>/sim/checkpoint.pt`` for (ii) and (iii).
+    all        sim, sim_stall, real_eq1, then real.
 
-Outputs under ``--out`` (default results/lstm_twin): ``sim/`` and ``real/`` with metrics.json, PNG figures and
+Outputs under ``--out`` (default results/lstm_twin): one folder per experiment with metrics.json, PNG figures and
 checkpoints, and ``summary.md`` (ours beside the paper's values and the linear-regression RPU reference).
 
 Examples:
@@ -29,13 +34,13 @@ from pathlib import Path
 
 from training import pieces
 from training.lstm_twin import report
-from training.lstm_twin.config import LINEAR_RPU_REFERENCE, PAPER_RPU, Config, parse_set
+from training.lstm_twin.config import EXPERIMENTS, LINEAR_RPU_REFERENCE, PAPER_RPU, Config, parse_set
 from training.lstm_twin.real import run_real
-from training.lstm_twin.sim import run_sim
+from training.lstm_twin.sim import run_sim, run_sim_stall
 
 
 def _experiments(cfg: Config) -> list[str]:
-    return ["sim", "real"] if cfg.experiment == "all" else [cfg.experiment]
+    return list(EXPERIMENTS) if cfg.experiment == "all" else [cfg.experiment]
 
 
 def plan(argv: list[str]) -> list[tuple[Path, dict]]:
@@ -52,7 +57,9 @@ def run(cfg: Config, progress: bool = True) -> dict:
     """
     pieces.set_threads(cfg.threads)
     done = {}
-    for experiment, runner in (("sim", run_sim), ("real", run_real)):
+    runners = {"sim": run_sim, "sim_stall": run_sim_stall,
+               "real_eq1": lambda c, p: run_sim(c, p, "real_eq1"), "real": run_real}
+    for experiment, runner in runners.items():
         if experiment not in _experiments(cfg):
             continue
         path = Path(cfg.out) / experiment / "metrics.json"
@@ -75,8 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     d = Config()
     parser.add_argument("--data", default=d.data, help="simulated dataset (default: %(default)s)")
     parser.add_argument("--real", default=d.real, help="real-robot dataset (default: %(default)s)")
+    parser.add_argument("--stall", default=d.stall, help="simulated stall dataset (default: %(default)s)")
+    parser.add_argument("--real-eq1", default=d.real_eq1,
+                        help="real normal runs with Eq. 1 injected (default: %(default)s)")
     parser.add_argument("--out", default=d.out, help="results folder (default: %(default)s)")
-    parser.add_argument("--experiment", default=d.experiment, choices=("sim", "real", "all"))
+    parser.add_argument("--experiment", default=d.experiment, choices=(*EXPERIMENTS, "all"))
     parser.add_argument("--max-epochs", type=int, default=None, help=f"default {d.max_epochs} (quick: 2)")
     parser.add_argument("--patience", type=int, default=d.patience)
     parser.add_argument("--batch-size", type=int, default=d.batch_size)
@@ -103,15 +113,15 @@ def config_from_args(args: argparse.Namespace) -> Config:
         ValueError: a bad value, a missing dataset or a missing checkpoint for ``--from-checkpoint``.
     """
     max_epochs = args.max_epochs if args.max_epochs is not None else (2 if args.quick else Config.max_epochs)
-    cfg = Config(data=args.data, real=args.real, out=args.out, experiment=args.experiment, max_epochs=max_epochs,
+    cfg = Config(data=args.data, real=args.real, stall=args.stall, real_eq1=args.real_eq1, out=args.out,
+                 experiment=args.experiment, max_epochs=max_epochs,
                  patience=args.patience, batch_size=args.batch_size, threshold_rule=args.threshold_rule,
                  threshold_margin=args.threshold_margin, folds=args.folds, quick=args.quick,
                  from_checkpoint=args.from_checkpoint, seed=args.seed, threads=args.threads, device=args.device,
                  resume=args.resume)
     cfg = replace(cfg, **parse_set(args.set))
-    needed = ([cfg.data] if cfg.experiment in ("sim", "all") else []) + (
-        [cfg.real] if cfg.experiment in ("real", "all") else [])
-    for path in needed:
+    paths = {"sim": cfg.data, "sim_stall": cfg.stall, "real_eq1": cfg.real_eq1, "real": cfg.real}
+    for path in (paths[e] for e in _experiments(cfg)):
         if not (Path(path) / "manifest.json").exists():
             raise ValueError(f"no dataset at {path} (run `make datasets` first)")
     if cfg.from_checkpoint and not (Path(cfg.out) / "sim" / "checkpoint.pt").exists():

@@ -17,12 +17,18 @@ PAPER_RPU = {"accuracy": 0.9911, "precision": 0.9638, "recall": 0.8257, "f1": 0.
 LINEAR_RPU_REFERENCE = {"f1_mean": 0.68, "f1_std": 0.25}
 
 
+#: The experiments, in the order ``--experiment all`` runs them (each needs the ones before it that it evaluates).
+EXPERIMENTS = ("sim", "sim_stall", "real_eq1", "real")
+
+
 @dataclass(frozen=True)
 class Config:
     """Study configuration; model and optimiser defaults are the paper's Table 1."""
 
     data: str = "data/armpi_fpv"
     real: str = "data/armpi_real"
+    stall: str = "data/armpi_fpv_stall"  # sim_stall: the simulated base-stall dataset the sim twin is scored on
+    real_eq1: str = "data/armpi_real_eq1"  # real_eq1: the paper's protocol on the real normal runs (Eq. 1 injected)
     out: str = "results/lstm_twin"
     experiment: str = "all"
     target: str = "temperature_6"  # the paper's predicted signal (motor 6, base yaw), degC; must be an input
@@ -40,6 +46,7 @@ class Config:
     threshold_rule: str = "max_ceil"  # max | max_ceil | quantile:q (paper: the maximum, rounded up to 3 degC)
     threshold_margin: float = 0.0  # degC added after the rule
     folds: int = 3  # real experiment (i): folds over the real normal runs
+    finetune: bool = True  # real experiment (iii): the sim twin fine-tuned on each fold's real normal runs
     seed: int = 0
     threads: int = 1
     quick: bool = False
@@ -50,8 +57,8 @@ class Config:
 
     def __post_init__(self) -> None:
         """Validate the fields."""
-        if self.experiment not in ("sim", "real", "all"):
-            raise ValueError(f"experiment={self.experiment!r} must be sim, real or all")
+        if self.experiment not in (*EXPERIMENTS, "all"):
+            raise ValueError(f"experiment={self.experiment!r} must be one of {', '.join(EXPERIMENTS)} or all")
         for name, low in (("input_len", 1), ("pred_len", 1), ("hidden", 1), ("layers", 1), ("batch_size", 1),
                           ("max_epochs", 1), ("patience", 1), ("folds", 2), ("threads", 0), ("quick_windows", 1)):
             if getattr(self, name) < low:
@@ -75,17 +82,22 @@ class Config:
         return self.input_len + self.pred_len
 
     def piece_key(self, experiment: str) -> dict:
-        """The piece key of the ``sim`` or ``real`` experiment: its config hash and its datasets' manifests.
+        """The piece key of one experiment: the hash of the config fields it uses and its datasets' manifests.
 
-        ``real`` also keys on the simulated dataset, whose twin its setting (ii) evaluates.
+        ``sim_stall`` and ``real`` also key on the simulated dataset, whose twin they evaluate (and, for ``real``
+        (iii), fine-tune).
         """
         from dataclasses import asdict
 
         from training import pieces
 
-        ignore = (*pieces.NON_SEMANTIC, "experiment", "from_checkpoint", *(("real", "folds") if experiment == "sim"
-                                                                          else ()))
-        datasets = {"sim": self.data} if experiment == "sim" else {"sim": self.data, "real": self.real}
+        paths = {"sim": self.data, "stall": self.stall, "real_eq1": self.real_eq1, "real": self.real}
+        uses = {"sim": ("sim",), "sim_stall": ("sim", "stall"), "real_eq1": ("real_eq1",), "real": ("sim", "real")}
+        fields = {"sim": "data", "stall": "stall", "real_eq1": "real_eq1", "real": "real"}
+        unused = [fields[d] for d in paths if d not in uses[experiment]]
+        only_real = () if experiment == "real" else ("folds", "finetune")
+        ignore = (*pieces.NON_SEMANTIC, "experiment", "from_checkpoint", *unused, *only_real)
+        datasets = {d: paths[d] for d in uses[experiment]}
         return {"experiment": experiment, **pieces.piece_key(asdict(self), datasets, ignore)}
 
     @property

@@ -3,7 +3,8 @@
 (i) Twins trained on the real normal runs, K-fold cross-validated by run (never by sample): each fold's twin trains
 on the other folds, and early stopping and epsilon_max both come from the held-out normal fold. (ii) The sim twin
 (``<out>/sim/checkpoint.pt``, its weights and sim standardisation), with epsilon_max from the sim validation set and,
-in a second row, from the residuals of all real normal runs.
+in a second row, from the residuals of all real normal runs. (iii) The sim twin fine-tuned on each fold's real
+normal runs (its weights as the start, its standardisation kept), with the folds and held-out runs of (i).
 """
 
 from __future__ import annotations
@@ -78,8 +79,19 @@ def _setting(name: str, threshold_source: str, results: list[dict], thresholds: 
 
 
 def _fold(cfg: Config, data: RealData, k: int, held_out: list[int], rng: np.random.Generator, out: Path,
-          progress: bool) -> tuple[list[dict], dict, dict]:
+          progress: bool, start: tuple[dict, Standardiser] | None = None) -> tuple[list[dict], dict, dict]:
     """Fold k: train (or load) its twin, set epsilon_max on the held-out normal runs, detect on the faulty runs.
+
+    Args:
+        cfg: configuration (the fold's seed is ``cfg.seed + k``).
+        data: the real dataset.
+        k: fold number.
+        held_out: run indices of the fold's held-out normal runs.
+        rng: the subsampling generator (quick mode), shared by the folds in order.
+        out: the experiment's folder (the fold's goes under it).
+        progress: show tqdm bars.
+        start: None to train from the seeded initial weights with the fold's own standardisation (setting (i)),
+            or (the sim twin's weights, its standardisation) to fine-tune from (setting (iii)).
 
     Returns:
         (detection results on the faulty runs, threshold record, training info with the fold's runs).
@@ -87,32 +99,38 @@ def _fold(cfg: Config, data: RealData, k: int, held_out: list[int], rng: np.rand
     train_runs = [r for r in data.normal if r.run_index not in held_out]
     held = [r for r in data.normal if r.run_index in held_out]
     fold_cfg = replace(cfg, seed=cfg.seed + k)
-    fold_dir = out / f"fold_{k}"
+    name = f"fold_{k}" if start is None else f"finetune_fold_{k}"
+    fold_dir = out / name
     fold_dir.mkdir(exist_ok=True)
     device = pieces.resolve_device(cfg.device)
     if cfg.from_checkpoint and (fold_dir / "checkpoint.pt").exists():  # evaluate the fold's saved twin
         model, scaler, ck = load_checkpoint(fold_dir / "checkpoint.pt")
         model, info = model.to(device), ck["training"]
     else:
-        scaler = Standardiser.fit(train_runs)
+        scaler = Standardiser.fit(train_runs) if start is None else start[1]
         train = WindowSet(train_runs, scaler, data.column, cfg, cfg.subsample_limit, rng).to(device)
         valid = WindowSet(held, scaler, data.column, cfg, cfg.subsample_limit, rng).to(device)
-        model, info = train_twin(fold_cfg, train, valid, len(data.header["inputs"]), f"real fold {k}", progress,
-                                 state_path=fold_dir / pieces.STATE_FILE, resume=cfg.resume,
-                                 key={**cfg.piece_key("real"), "fold": k})
+        key = {**cfg.piece_key("real"), "fold": k, **({} if start is None else {"finetune": True})}
+        model, info = train_twin(fold_cfg, train, valid, len(data.header["inputs"]), f"real {name}", progress,
+                                 state_path=fold_dir / pieces.STATE_FILE, resume=cfg.resume, key=key,
+                                 init=None if start is None else start[0])
     threshold = threshold_of(model, held, scaler, data.column, cfg)
     save_checkpoint(fold_dir / "checkpoint.pt", model, fold_cfg, data.header, scaler, data.column, info, threshold,
                     cfg.real)
     info = {**info, "fold": k, "train_runs": [r.run_index for r in train_runs], "held_out_runs": held_out}
     report.loss_curves_png(info["history"], info["best_epoch"], fold_dir / "loss_curves.png",
-                           report.title(f"real twin, fold {k}", cfg.quick))
+                           report.title(f"real twin, {name.replace('_', ' ')}", cfg.quick))
     threshold["floor"] = floor_threshold(held, data.column, cfg)  # the model-free floor, same held-out runs
     return detect(model, data.faulty, scaler, data.column, threshold["used"], cfg,
                   threshold["floor"]["used"]), threshold, info
 
 
-def real_trained(cfg: Config, data: RealData, out: Path, progress: bool) -> tuple[dict, list[dict], float]:
-    """Setting (i): one twin per fold of the real normal runs.
+def real_trained(cfg: Config, data: RealData, out: Path, progress: bool,
+                 start: tuple[dict, Standardiser] | None = None) -> tuple[dict, list[dict], float]:
+    """Setting (i): one twin per fold of the real normal runs; with ``start``, setting (iii).
+
+    Setting (iii) is the sim twin fine-tuned per fold (the same folds and held-out runs for early stopping and
+    epsilon_max).
 
     Returns:
         (the setting, fold 0's detection results, fold 0's epsilon_max in degC) for the figures.
@@ -121,12 +139,15 @@ def real_trained(cfg: Config, data: RealData, out: Path, progress: bool) -> tupl
     rng = np.random.default_rng(cfg.seed)  # one generator for every fold's subsamples, in fold order (quick mode)
     results, thresholds, infos = [], [], []
     for k, held_out in enumerate(folds):
-        fold_results, threshold, info = _fold(cfg, data, k, held_out, rng, out, progress)
+        fold_results, threshold, info = _fold(cfg, data, k, held_out, rng, out, progress, start)
         results += fold_results
         thresholds.append(threshold)
         infos.append(info)
-    setting = _setting("(i) trained on real normal runs", f"held-out normal fold ({len(folds)}-fold CV by run)",
-                       results, thresholds, data.header["dt"], cfg.span - 1, {"folds": folds, "training": infos})
+    cv = f"held-out normal fold ({len(folds)}-fold CV by run)"
+    name, source = (("(i) trained on real normal runs", cv) if start is None else
+                    ("(iii) simulated, then fine-tuned on real normal runs", f"fine-tuned: {cv}"))
+    setting = _setting(name, source, results, thresholds, data.header["dt"], cfg.span - 1,
+                       {"folds": folds, "training": infos})
     return setting, results[: len(data.faulty)], thresholds[0]["used"]
 
 
@@ -161,7 +182,9 @@ def sim_trained(cfg: Config, data: RealData) -> tuple[list[dict], list[dict] | N
 
 
 def run_real(cfg: Config, progress: bool = True) -> dict:
-    """Real-robot experiment: (i) twins trained on real normal runs, K-fold by run; (ii) the sim model.
+    """Real-robot experiment: (i) real-trained twins, K-fold by run; (ii) the sim twin; (iii) it fine-tuned.
+
+    (iii) runs with ``cfg.finetune`` when the sim checkpoint exists.
 
     Args:
         cfg: configuration (``cfg.real`` is the real dataset; (ii) reads ``<out>/sim/checkpoint.pt``).
@@ -177,6 +200,9 @@ def run_real(cfg: Config, progress: bool = True) -> dict:
     first_setting, fold0, threshold0 = real_trained(cfg, data, out, progress)
     sim_settings, sim_results, skipped = sim_trained(cfg, data)
     settings = [first_setting, *sim_settings]
+    if cfg.finetune and not skipped:
+        sim_model, sim_scaler, _ = load_checkpoint(Path(cfg.out) / "sim" / "checkpoint.pt")
+        settings.append(real_trained(cfg, data, out, progress, (sim_model.state_dict(), sim_scaler))[0])
     metrics = {
         **run_meta(cfg), "experiment": "real", "inputs": data.header["inputs"], "target": cfg.target,
         "standardisation": "(i) per fold, training folds' normal runs only; (ii) the sim training set's",
@@ -188,7 +214,7 @@ def run_real(cfg: Config, progress: bool = True) -> dict:
                     "dt": data.header["dt"]},
     }
     report.real_figures(out, metrics, fold0, sim_results, threshold0, data.header["dt"], cfg.quick)
-    folds = first_setting["training"]  # earlier sittings' epochs count, this sitting's are in its wall time
+    folds = [i for s in settings if "training" in s for i in s["training"]]  # earlier sittings' epochs count
     earlier = sum(sum(i["history"]["seconds"][:i.get("resumed_from", 0)]) for i in folds)
     metrics.update(piece=cfg.piece_key("real"), device=pieces.device_record(pieces.resolve_device(cfg.device)),
                    wall_s=earlier + time.perf_counter() - started)

@@ -171,19 +171,36 @@ def _confusions(out: Path, prefix: str, pooled: dict, heading: str) -> None:
                              f"{heading}, {words}\n{counts}")
 
 
+#: Experiment -> the words its figures and summary use for its data.
+DATA_WORDS = {"sim": "sim", "sim_stall": "sim stall", "real_eq1": "real + Eq. 1"}
+
+
 def sim_figures(out: Path, metrics: dict, signed: np.ndarray, results: list[dict], threshold: float, dt: float,
-                quick: bool) -> None:
-    """Every figure of the simulated experiment into ``out``."""
+                quick: bool, experiment: str = "sim") -> None:
+    """Every figure of an experiment of the paper's protocol (``sim``, ``real_eq1``) into ``out``."""
+    words = DATA_WORDS[experiment]
     info = metrics["training"]
-    loss_curves_png(info["history"], info["best_epoch"], out / "loss_curves.png", title("LSTM twin (sim)", quick))
+    loss_curves_png(info["history"], info["best_epoch"], out / "loss_curves.png", title(f"LSTM twin ({words})", quick))
     residual_histogram_png(signed, metrics["threshold"], out / "residual_histogram.png",
-                           title("validation residuals (sim)", quick))
+                           title(f"validation residuals ({words})", quick))
+    _detection_figures(out, metrics, results, threshold, dt, quick, words,
+                       metrics["paper_rpu"] if experiment == "sim" else None)
+
+
+def stall_figures(out: Path, metrics: dict, results: list[dict], threshold: float, dt: float, quick: bool) -> None:
+    """Every figure of the ``sim_stall`` experiment (the sim twin on the stall dataset) into ``out``."""
+    _detection_figures(out, metrics, results, threshold, dt, quick, "sim stall", None)
+
+
+def _detection_figures(out: Path, metrics: dict, results: list[dict], threshold: float, dt: float, quick: bool,
+                       words: str, paper: dict | None) -> None:
+    """Confusion matrices, per-sample metric bars and one fault event of a test set."""
     pooled = {m: {"confusion_matrix": metrics["detection"][m]["confusion_matrix"]} for m in MODES
               if m in metrics["detection"]}
-    _confusions(out, "confusion", pooled, title("sim test set", quick))
-    metric_bars_png({m: metrics["detection"][m]["samples"] for m in MODES}, metrics["paper_rpu"],
-                    out / "metrics_bar.png", title("sim test set, per-sample metrics", quick))
-    fault_event_png(results, threshold, dt, out / "fault_event.png", title("sim test fault event", quick))
+    _confusions(out, "confusion", pooled, title(f"{words} test set", quick))
+    metric_bars_png({m: metrics["detection"][m]["samples"] for m in MODES}, paper,
+                    out / "metrics_bar.png", title(f"{words} test set, per-sample metrics", quick))
+    fault_event_png(results, threshold, dt, out / "fault_event.png", title(f"{words} test fault event", quick))
 
 
 def real_figures(out: Path, metrics: dict, fold0: list[dict], sim_results: list[dict] | None, threshold0: float,
@@ -232,29 +249,52 @@ def _num(value: float | None, fmt: str = ".1f") -> str:
     return "–" if value is None else format(value, fmt)
 
 
+def _detection_table(det: dict, paper: dict | None) -> list[str]:
+    """Per-sample and per-event metrics of each mode, with the paper's column where it applies."""
+    modes = [m for m in MODES if m in det]
+    tail = " | paper, with RPU |" if paper else " |"
+    lines = ["| metric (per sample) | " + " | ".join(f"ours, {MODES[m]}" for m in modes) + tail,
+             "|---|" + "---|" * (len(modes) + bool(paper))]
+    for k in METRICS:
+        lines.append(f"| {k} | " + " | ".join(_pct(det[m]["samples"][k]) for m in modes)
+                     + (f" | {_pct(paper[k])} |" if paper else " |"))
+    lines.append("| event recall | " + " | ".join(_pct(det[m]["events"]["event_recall"]) for m in modes)
+                 + (" | – |" if paper else " |"))
+    lines.append("| mean detection delay, samples | "
+                 + " | ".join(_num(det[m]["events"]["delay_mean_samples"]) for m in modes)
+                 + (" | – |" if paper else " |"))
+    return lines
+
+
 def _sim_section(m: dict, paper: dict) -> list[str]:
-    """Summary lines of the simulated experiment from its metrics.json contents."""
+    """Summary lines of an experiment of the paper's protocol (``sim``, ``real_eq1``) from its metrics.json."""
     det, th, tr = m["detection"], m["threshold"], m["training"]
+    sim = m.get("experiment", "sim") == "sim"
     lines = []
     if m["quick"]:
         lines += ["**QUICK RUN** (`--quick`: few epochs, subsampled training windows): not a reproduction.", ""]
+    heading = "Simulated ArmPi" if sim else "Real ArmPi normal runs with Eq. 1 injected (the paper's protocol)"
     lines += [
-        f"## Simulated ArmPi (`{m['dataset']['path']}`), test sessions {m['runs']['test']}", "",
-        f"Windows train/valid/test {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']} "
-        f"(paper 72,761/15,561/15,561); {tr['epochs_run']} epochs run, best {tr['best_epoch']} "
-        f"(max {m['config']['max_epochs']}, patience {m['config']['patience']}), "
+        f"## {heading} (`{m['dataset']['path']}`), test runs {m['runs']['test']}", "",
+        f"Windows train/valid/test {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']}"
+        + (" (paper 72,761/15,561/15,561)" if sim else "") + f"; {tr['epochs_run']} epochs run, best "
+        f"{tr['best_epoch']} (max {m['config']['max_epochs']}, patience {m['config']['patience']}), "
         f"{tr['train_seconds'] / 60:.1f} min training. Threshold rule `{th['rule']}` + margin {th['margin']} degC: "
         f"max validation residual {th['raw_max']:.3f} degC -> epsilon_max {th['used']:.3f} degC (paper: 3 degC).",
-        "", "| metric (per sample) | " + " | ".join(f"ours, {MODES[m]}" for m in MODES if m in det)
-        + " | paper, with RPU |", "|---|" + "---|" * (sum(m in det for m in MODES) + 1)]
-    modes = [m for m in MODES if m in det]
-    for k in METRICS:
-        lines.append(f"| {k} | " + " | ".join(_pct(det[m]["samples"][k]) for m in modes) + f" | {_pct(paper[k])} |")
-    lines.append("| event recall | " + " | ".join(_pct(det[m]["events"]["event_recall"]) for m in modes) + " | – |")
-    lines.append("| mean detection delay, samples | "
-                 + " | ".join(_num(det[m]["events"]["delay_mean_samples"]) for m in modes) + " | – |")
+        "", *_detection_table(det, paper if sim else None)]
     reg = m["regression"]["valid"]["last_point"]
     return lines + ["", f"Validation, last point: MSE {reg['mse_c2']:.4f} degC^2, R^2 {_num(reg['r2'], '.4f')}.", ""]
+
+
+def _stall_section(m: dict) -> list[str]:
+    """Summary lines of the ``sim_stall`` experiment from its metrics.json contents."""
+    th = m["threshold"]
+    lines = ["**QUICK RUN** (the twin was trained with `--quick`): not a reproduction.", ""] if m["quick"] else []
+    return lines + [
+        f"## Simulated base stall (`{m['dataset']['path']}`), the sim twin unchanged, test runs {m['runs']['test']}",
+        "", f"{m['windows']['test']} test windows; epsilon_max {th['used']:.3f} degC from the {th['source']}; the "
+        f"floor's threshold from this dataset's validation runs (no fault).", "",
+        *_detection_table(m["detection"], None), ""]
 
 
 def _real_row(s: dict, reference: dict) -> str:
@@ -289,7 +329,7 @@ def _real_section(m: dict, reference: dict) -> list[str]:
 
 
 def write_summary(out: Path, paper: dict, reference: dict) -> Path:
-    """Write ``out/summary.md`` from ``out/sim/metrics.json`` and ``out/real/metrics.json`` (those present).
+    """Write ``out/summary.md`` from each experiment's ``out/<experiment>/metrics.json`` (those present).
 
     Args:
         out: results folder.
@@ -300,11 +340,12 @@ def write_summary(out: Path, paper: dict, reference: dict) -> Path:
         The summary's path.
     """
     lines = ["# LSTM digital twin with Recursive Prediction Update: ours beside the paper's", ""]
-    sim_path, real_path = out / "sim" / "metrics.json", out / "real" / "metrics.json"
-    if sim_path.exists():
-        lines += _sim_section(json.loads(sim_path.read_text()), paper)
-    if real_path.exists():
-        lines += _real_section(json.loads(real_path.read_text()), reference)
+    sections = {"sim": lambda m: _sim_section(m, paper), "sim_stall": _stall_section,
+                "real_eq1": lambda m: _sim_section(m, paper), "real": lambda m: _real_section(m, reference)}
+    for experiment, section in sections.items():
+        path = out / experiment / "metrics.json"
+        if path.exists():
+            lines += section(json.loads(path.read_text()))
     lines += ["Paper values (Li, Hu and Zeng, section 5) and the linear-regression reference are quoted, never used "
               "in any computation here.", ""]
     path = out / "summary.md"

@@ -349,7 +349,7 @@ def _cumulative_walk(x: np.ndarray, truth: np.ndarray, column: int, threshold: f
     for t in range(first, n):
         if t <= dirty_until:
             if t not in cache:
-                end = t if alarm[t - 1] else dirty_until
+                end = t if alarm[t - 1] else min(dirty_until, n - 1)  # an alarm near the end dirties past it
                 ts = np.arange(t, end + 1)
                 values = predict_last_points(work, ts, predict, input_len, pred_len)[:, -1]
                 flags = np.abs(to_target_unit(values) - truth[ts]) > threshold

@@ -48,7 +48,7 @@ def _train_epoch(model: nn.Module, optimiser: torch.optim.Optimizer, train: Wind
 
 def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, n_inputs: int, name: str, progress: bool = True,
                on_best: Callable[[nn.Module, dict], None] | None = None, state_path: Path | None = None,
-               resume: bool = False, key: dict | None = None) -> tuple[LSTMTwin, dict]:
+               resume: bool = False, key: dict | None = None, init: dict | None = None) -> tuple[LSTMTwin, dict]:
     """Train with Adam/MSE and early stopping on the validation loss; the best weights are restored.
 
     Seeding: ``torch.manual_seed(cfg.seed)`` before the model is built (initial weights, dropout) and a
@@ -65,6 +65,7 @@ def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, n_inputs: int, n
         state_path: training state written after every epoch (None: none).
         resume: continue from ``state_path`` when it holds ``key``'s state.
         key: the piece key of this training.
+        init: a state dict to start from instead of the seeded initial weights (fine-tuning; same sizes).
 
     Returns:
         (model, training info: history of standardised MSE per epoch, best epoch, epochs run, seconds).
@@ -72,6 +73,8 @@ def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, n_inputs: int, n
     torch.manual_seed(cfg.seed)
     device = train.x.device
     model = make_model(cfg, n_inputs).to(device)
+    if init is not None:
+        model.load_state_dict(init)
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, fused=True)
     shuffle = torch.Generator().manual_seed(cfg.seed)
     n = len(train)
