@@ -5,7 +5,8 @@ module, given ``--resume``::
 
     tx60_<model>_<split>[_all]  python -m training.gru_classifier --model gru|lstm --split window|run
                                 [--inputs all]                                       (P-TX60, Table 2, section 5.4)
-    armpi_sim, armpi_real       python -m training.lstm_twin --experiment sim|real   (P-ARMPI, section 5)
+    armpi_<experiment>          python -m training.lstm_twin --experiment sim|sim_stall|real_eq1|real
+                                                                                     (P-ARMPI, section 5)
     point_machine_<experiment>  python -m training.point_machine <experiment>        (P-PM, Tables 5-11)
 
 A piece runs only when it is missing or stale: each study module's ``plan`` function names the metrics JSON files a
@@ -89,6 +90,12 @@ PIECES = (
     _tx60("gru", "window", "all"), _tx60("gru", "run", "all"),
     Piece("armpi_sim", "armpi_twin", "ArmPi FPV twin: simulated data", "training.lstm_twin",
           ("--experiment", "sim"), ("--quick",), "armpi_twin", "training.lstm_twin.cli:plan"),
+    Piece("armpi_sim_stall", "armpi_twin", "ArmPi FPV twin: simulated base stall (the sim twin)",
+          "training.lstm_twin", ("--experiment", "sim_stall"), ("--quick",), "armpi_twin",
+          "training.lstm_twin.cli:plan"),
+    Piece("armpi_real_eq1", "armpi_twin", "ArmPi FPV twin: real normal runs with Eq. 1 injected",
+          "training.lstm_twin", ("--experiment", "real_eq1"), ("--quick",), "armpi_twin",
+          "training.lstm_twin.cli:plan"),
     Piece("armpi_real", "armpi_twin", "ArmPi FPV twin: real recordings", "training.lstm_twin",
           ("--experiment", "real"), ("--quick",), "armpi_twin", "training.lstm_twin.cli:plan"),
     *(Piece(f"point_machine_{e}", "point_machine", f"Point machine: {e}", "training.point_machine", (e,),

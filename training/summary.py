@@ -93,11 +93,11 @@ def _armpi_mode(detection: dict, mode: str) -> dict | None:
     return detection.get(mode) or detection.get(legacy.get(mode, ""))
 
 
-#: Twin experiment -> its folder under the twin's ``--out`` (the others are not built yet: rows "not run").
+#: Twin experiment -> its folder under the twin's ``--out`` (the others: a folder of their own name).
 ARMPI_FOLDERS = {"sim_eq1": "sim", "real_motor6": "real"}
 #: Real-experiment settings (threshold source) -> the training-source suffix of the model name.
 ARMPI_REAL_SOURCES = {"held-out normal fold": "real_trained", "sim validation set": "sim_trained",
-                      "real normal runs (all)": "sim_trained_real_threshold"}
+                      "real normal runs (all)": "sim_trained_real_threshold", "fine-tuned": "finetuned"}
 
 
 def _armpi_settings(m: dict) -> str:
