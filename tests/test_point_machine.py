@@ -451,8 +451,27 @@ def test_etd4_at_1_ms_agrees_with_rk4_at_0_1_ms_on_a_cycle():
     np.testing.assert_allclose(coarse[running, 0], fine[running, 0], rtol=0, atol=1e-6)  # m
 
 
+def _rebounding_machine(latch: bool):
+    """A degradation cycle whose rod springs back below the stroke after the detection contact opens."""
+    mach = convergence.draw_cycles(16, 0)[15][0]
+    mach.params[ph.P["latch_open"]] = float(latch)
+    return mach
+
+
+def test_detection_contact_stays_open_through_the_end_stop_rebound():
+    on, n_on, opened, _ = _integrate(_rebounding_machine(True), "rk4", 1e-4)
+    off, n_off, opened_off, _ = _integrate(_rebounding_machine(False), "rk4", 1e-4)
+    stroke = _rebounding_machine(True).params[ph.P["stroke_m"]]
+    j = int(round(opened * 1e3))
+    assert opened == opened_off and (on[j + 3:n_on, 0] < stroke).any()  # the rod does pass below the stroke again
+    # Hand calculation: the open circuit decays the current as exp(-t / 0.2 ms) from <= 20 A, so 3 ms after the
+    # opening (>= 2.5 ms after the crossing) it is below 20 A * exp(-12.5) = 7e-5 A and, latched, stays there.
+    assert np.abs(on[j + 3:n_on, 2]).max() < 7e-5
+    assert np.abs(off[j + 3:n_off, 2]).max() > 1.0  # unlatched (the model before issue 18): the rebound's pulse
+
+
 def test_etd4_follows_the_end_stop_rebound_in_the_recording_tail():
-    mach = convergence.draw_cycles(16, 0)[15][0]  # its rod springs back below the stroke after the contact opens
+    mach = _rebounding_machine(False)  # the unlatched model: the motor equation switches on again in the tail
     fine, n_fine, opened, _ = _integrate(mach, "rk4", 1e-4)
     coarse, n_coarse, _, _ = _integrate(mach, "etd4", 1e-3)
     assert np.abs(fine[int(round(opened * 1e3)) + 3:n_fine, 2]).max() > 5.0  # the motor equation's pulse, A
@@ -497,7 +516,14 @@ def test_unknown_integrator_is_refused():
     assert deg.TINY.stride == 3 and dataclasses.replace(deg.TINY, integrator="etd2", physics_dt_s=1e-3).stride == 1
     with pytest.raises(ValueError, match="RK4 is unstable"):  # --set physics_dt_s=1e-3 alone keeps RK4
         dataclasses.replace(deg.TINY, physics_dt_s=1e-3)
-    assert dataclasses.replace(deg.TINY, physics_dt_s=5e-4).stride == 2
+    assert dataclasses.replace(deg.TINY, physics_dt_s=2.5e-4).stride == 4
+    # The current's stiffness bound (R + U / I_n) / L: 7,500 1/s, so RK4 stops at 2.6 / 7,500 s = 0.35 ms (issue 17).
+    with pytest.raises(ValueError, match="RK4 is unstable above 0.000347 s"):
+        dataclasses.replace(deg.TINY, physics_dt_s=5e-4)
+    for overrides in ({"physics_dt_s": 0.002, "record_rate_hz": 500.0}, {"motor": dataclasses.replace(
+            config.MotorConfig(), la_h=1e-6)}, {"motor": dataclasses.replace(config.MotorConfig(), la_h=1e-4)}):
+        with pytest.raises(ValueError, match="RK4 is unstable"):
+            dataclasses.replace(config.PAPER, **overrides)
 
 
 def test_batch_primitives_equal_numpy_and_scipy_bit_for_bit():

@@ -22,6 +22,8 @@ CLASS_NAMES = ("C1_normal", "C2_friction", "C3_obstruction", "C4_electrical", "C
 FAULT_KINDS = ("none", "increased_friction", "obstruction", "electrical_degradation", "misadjustment")
 #: Integrators of the numba cycle kernel: the paper's RK4 and the exponential ETD2RK / ETDRK4 of ``stiff.py``.
 INTEGRATORS = ("rk4", "etd2", "etd4")
+#: lambda * dt where classical RK4 leaves its stability region on the negative real axis (2.785), with a margin.
+RK4_STABLE_STEP = 2.6
 
 
 def _check_intervals(prefix: str, config: object) -> None:
@@ -45,12 +47,16 @@ class MotorConfig:
     rotor_inertia_kgm2: float = 5e-4  # chosen: a 0.3 kW DC motor rotor (README, "Inertia")
     rated_current_a: float = 1.9  # current at which Ke and Kt hold (chosen, README "Series field")
     saturation_ratio: float = 2.0  # flux saturates at this multiple of the rated flux (chosen)
+    line_ohm: float = 11.7  # supply cable, post to machine and back (README "Supply line"; stated estimate)
+    line_h: float = 3e-4  # its loop inductance, H (stated estimate)
 
     def __post_init__(self) -> None:
         """Validate."""
         for name in ("supply_v", "ra_ohm", "rf_ohm", "la_h", "ke", "kt", "rotor_inertia_kgm2", "rated_current_a"):
             check_range(f"motor.{name}", getattr(self, name), 1e-9, 1e4)
         check_range("motor.saturation_ratio", self.saturation_ratio, 1.0, 100.0)
+        check_range("motor.line_ohm", self.line_ohm, 0.0, 1e3)
+        check_range("motor.line_h", self.line_h, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -60,7 +66,7 @@ class MachineConfig:
     name: str = "SP-6M"
     gear_ratio: float = 35.0
     gear_efficiency: float = 0.45
-    throw_m_per_rad: float = 3.30e-3  # rod travel per output-shaft radian (chosen: a C1 SP-6M throw lasts 5.0 s)
+    throw_m_per_rad: float = 3.94e-3  # rod travel per output-shaft radian (chosen: a C1 SP-6M throw lasts 5.0 s)
     stroke_m: float = 0.154
     moving_mass_kg: float = 150.0
     output_inertia_kgm2: float = 0.008  # the paper's J, on the worm-gear output shaft (README, "Inertia")
@@ -81,7 +87,7 @@ class MachineConfig:
 
 SP_6M = MachineConfig()
 #: VG-32: no public parameters; a slower, slightly heavier machine (README, "Machine types").
-VG_32 = MachineConfig(name="VG-32", throw_m_per_rad=2.73e-3, stroke_m=0.152, moving_mass_kg=180.0, load_scale=1.08)
+VG_32 = MachineConfig(name="VG-32", throw_m_per_rad=3.26e-3, stroke_m=0.152, moving_mass_kg=180.0, load_scale=1.08)
 
 
 @dataclass(frozen=True)
@@ -207,6 +213,8 @@ class Plant:
         stall_timeout_s: s, the control circuit cuts a machine that has not moved for this long.
         period_days: days, operating period over which the records are spread.
         ambient_c: degC, (mean, seasonal amplitude, daily amplitude, noise std) of the ambient temperature.
+        latch_contact: once the detection contact has opened it keeps the motor circuit open (a real contact does;
+            False: the model before issue 18, whose end-stop rebound re-energised the motor for a few ms).
     """
 
     physics_dt_s: float = 1e-4
@@ -217,6 +225,7 @@ class Plant:
     stall_timeout_s: float = 0.3
     period_days: float = 730.0
     ambient_c: tuple[float, float, float, float] = (8.0, 14.0, 5.0, 2.0)
+    latch_contact: bool = True
     motor: MotorConfig = field(default_factory=MotorConfig)
     machines: tuple[MachineConfig, ...] = (SP_6M, VG_32)
     load: LoadConfig = field(default_factory=LoadConfig)
@@ -235,6 +244,21 @@ class Plant:
         check_range("period_days", self.period_days, 1.0, 1e5)
         if not self.machines or abs(sum(m.share for m in self.machines) - 1.0) > 1e-9:
             raise ValueError("machines: shares must sum to 1")
+        if self.integrator == "rk4" and self.physics_dt_s * self.current_rate_bound_per_s() > RK4_STABLE_STEP:
+            raise ValueError(
+                f"physics_dt_s={self.physics_dt_s!r} with motor.la_h={self.motor.la_h!r}, motor.line_h="
+                f"{self.motor.line_h!r}: RK4 is unstable above {RK4_STABLE_STEP / self.current_rate_bound_per_s():.3g}"
+                f" s here (the current decays at up to {self.current_rate_bound_per_s():.0f} 1/s)")
+
+    def current_rate_bound_per_s(self) -> float:
+        """1/s, a bound on the current's decay rate |d(dI/dt)/dI| = (R + K_e omega phi'(I)) / L (the stiff term).
+
+        R at its largest (+40 degC, +12 % spread, +40 % C4 increase, the line included) and the motional term
+        K_e omega phi'(I) = U phi'(I) / phi(I) <= U / I at the rated current and the highest supply (+15 %).
+        """
+        mo = self.motor
+        r_max = mo.ra_ohm * 1.08 * 1.12 * 1.4 + mo.rf_ohm + mo.line_ohm
+        return (r_max + 1.15 * mo.supply_v / mo.rated_current_a) / (mo.la_h + mo.line_h)
 
     @property
     def n_table(self) -> int:

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dtsim.config import check_fractions, check_interval, check_range
+from dtsim.stability import is_unstable, unstable_termination
 from dtsim.system import Channel, ClassInfo, Run, Slot
 from generators.point_machine import batch, simulator
 from generators.point_machine.config import Plant
@@ -112,7 +113,8 @@ class Config(Plant):
                              f"there (stiff motor current); set physics_dt_s <= {RK4_MAX_DT_S} (the default: 1/3 ms)")
 
 
-#: s, the largest RK4 step of the cycles: the current's rate reaches ~-3,700 1/s, RK4 is stable below 2.8 / 3,700 s.
+#: s, the largest RK4 step of the cycles (the plant's own bound, ``Plant.current_rate_bound_per_s``, is tighter: the
+#: current's rate reaches ~-5,100 1/s at speed with the supply line, RK4 is stable below 2.8 / 5,100 s).
 RK4_MAX_DT_S = 5e-4
 PAPER = Config()
 #: The sequences by ETDRK4 at 1 ms: 1.7x faster, within 0.1 % of RK4 at 0.1 ms before the ADC, not after it at the p99.
@@ -190,28 +192,35 @@ class Generator:
         wear, wear_params = wear_curve(cfg.wear, n_cycles, rng)
         mtype = cfg.machines[machine["machine"]]
         p_ref = reference_power(cfg, mtype, cfg.stall_nm)
-        table = self._cycles(rng, machine, start, wear, p_ref)
+        table, checks = self._cycles(rng, machine, start, wear, p_ref)
         step_class, fault, class_id = self._labels(table[:, len(FEATURE_NAMES)], wear)
         params = {"n_cycles": n_cycles, "start_s": start, "machine": machine, "machine_type": mtype.name,
                   "direction": machine["direction"], "reference_power_w": p_ref, **wear_params}
+        extra = {"termination": unstable_termination(checks)} if checks else {}
         return Run(run_index=run_index, time=np.arange(n_cycles) * self.dt, channels=table, step_class=step_class,
-                   class_id=class_id, fault=fault, params=params)
+                   class_id=class_id, fault=fault, params=params, **extra)
 
     def _cycles(self, rng: np.random.Generator, machine: dict, start: float, wear: np.ndarray,
-                p_ref: float) -> np.ndarray:
-        """(n_cycles, 12 + 3) rows: the features, the indicator, the wear and the ambient temperature of each cycle."""
+                p_ref: float) -> tuple[np.ndarray, list[str]]:
+        """(n_cycles, 12 + 3) rows: the features, the indicator, the wear and the ambient temperature of each cycle.
+
+        Also the plausibility messages of the cycles marked unstable (the first three, and how many there were).
+        """
         cfg = self.config
-        rows = []
+        rows, unstable = [], []
         for first in range(0, wear.size, _BATCH):
             drawn = [draw_cycle(rng, cfg, machine, start + k * self.dt, wear[k])
                      for k in range(first, min(wear.size, first + _BATCH))]
             cycles = simulator.simulate_native(cfg, [m for m, _, _ in drawn])
+            unstable += [f"cycle {first + k}: {'; '.join(c.termination['checks'])}" for k, c in enumerate(cycles)
+                         if is_unstable(c.termination)]
             feats = batch.measure_and_extract(cfg, cycles, [sensors for _, sensors, _ in drawn])[3]
             ambient = np.array([a for _, _, a in drawn])
             rows.append(np.column_stack([feats, feats[:, 0] / p_ref, np.full(len(drawn), np.nan), ambient]))
         table = np.concatenate(rows)
         table[:, len(FEATURE_NAMES) + 1] = wear
-        return table
+        checks = unstable[:3] + ([f"{len(unstable)} of {wear.size} cycles unstable"] if unstable else [])
+        return table, checks
 
     def _labels(self, indicator: np.ndarray, wear: np.ndarray) -> tuple[np.ndarray, dict, int]:
         """Step labels, fault and run class: ``maintenance_due`` from the first cycle at or above the threshold."""

@@ -121,8 +121,8 @@ def build_machine(cfg: Plant, machine: dict, condition: dict, scalars: dict, tab
     friction = machine["friction_factor"] * (1.0 + wear) * lube * condition.get("friction_scale", 1.0)
     values = {
         "supply_v": mo.supply_v * (1.0 - condition.get("supply_drop", 0.0)),
-        "resistance_ohm": ra + mo.rf_ohm,
-        "inductance_h": mo.la_h, "ke": mo.ke, "kt": mo.kt, "rated_current_a": mo.rated_current_a,
+        "resistance_ohm": ra + mo.rf_ohm + mo.line_ohm,
+        "inductance_h": mo.la_h + mo.line_h, "ke": mo.ke, "kt": mo.kt, "rated_current_a": mo.rated_current_a,
         "saturation_current_a": mo.rated_current_a * mo.saturation_ratio,
         "drive_gain": mt.gear_ratio * eta / rho, "motor_per_rod": mt.gear_ratio / rho, "inv_rho": 1.0 / rho,
         "stroke_m": stroke, "coulomb_nm": load.coulomb_nm * friction, "static_nm": load.static_nm * friction,
@@ -130,6 +130,7 @@ def build_machine(cfg: Plant, machine: dict, condition: dict, scalars: dict, tab
         "viscous_nms": load.viscous_nms * condition.get("viscous_scale", 1.0) * (1.0 + wear),
         "wall_x_m": 1e9, "power_off": 0.0, "open_tau_s": open_tau_s(cfg),
         "speed_smoothing": 1e-4,  # m/s: regularises sgn(v) of the dissipative loads
+        "latch_open": float(cfg.latch_contact),
     }
     # Rotor inertia through the worm gear (Eq. 6 times n eta / rho) plus the output-shaft inertia (README).
     armature = mo.rotor_inertia_kgm2 * mt.gear_ratio**2 * eta / rho**2 + mt.output_inertia_kgm2 / rho**2

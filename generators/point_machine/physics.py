@@ -58,6 +58,7 @@ PARAMS = (
     "stop_stiffness", "stop_damping",  # end stops, N/m and N*s/m
     "speed_smoothing",  # m/s, regularises sgn(v) of the dissipative loads
     "has_vibration", "has_contact",  # 1 when the vibration / contact-resistance table is not all zeros
+    "latch_open",  # 1: once open, the detection contact keeps the motor circuit open (0: the model before issue 18)
 )
 P = {name: i for i, name in enumerate(PARAMS)}
 N_PARAMS = len(PARAMS)
@@ -71,6 +72,7 @@ _INV_RHO = P["inv_rho"]
 _HAS_CONTACT = P["has_contact"]
 _HAS_VIBRATION = P["has_vibration"]
 _KE = P["ke"]
+_LATCH_OPEN = P["latch_open"]
 _KT = P["kt"]
 _MOTOR_PER_ROD = P["motor_per_rod"]
 _OPEN_TAU_S = P["open_tau_s"]
@@ -335,9 +337,12 @@ def circuit(p, tj, x, v, opened_at, still_since, stalled, stall_timeout_s, tail_
     Returns:
         (opened_at s, still_since s, stalled, done): done once recording has gone on ``tail_s`` past the opening.
     """
-    is_open = x >= p[_STROKE_M] or stalled
+    latch = p[_LATCH_OPEN] > 0.5  # the detection contact stays open: a rebound does not re-energise the motor
+    is_open = x >= p[_STROKE_M] or stalled or (latch and opened_at != np.inf)
     if is_open and opened_at == np.inf:
         opened_at = tj
+    if is_open and latch:
+        p[_POWER_OFF] = 1.0
     if abs(v) > MOVING_M_S or is_open:
         still_since = np.inf
     elif still_since == np.inf:

@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from dtsim.physics.mjcf import model_path
+from dtsim.stability import bound_check, unstable_termination, warning_checks
 from generators.point_machine import physics as ph
 from generators.point_machine import stiff
 from generators.point_machine.config import Plant
@@ -26,6 +27,14 @@ from generators.point_machine.machine import Machine
 MJCF = model_path("point_machine", "point_machine.xml")
 #: m, spacing of the machines along y in a many-machine model (for viewing only: the machines never touch).
 _SPACING_M = 0.05
+#: Plausibility bounds of a recorded cycle (issue 17; a run outside them is marked unstable, arrays untouched).
+#: m: the end stops hold the rod within ~0.01 mm of [0, stroke] (5e9 N/m against < 30 kN); 1 mm is far outside.
+STROKE_MARGIN_M = 1e-3
+#: |rod speed| <= this factor x the nominal speed (stroke / 5 s; a C1 throw averages ~1x, its fastest part ~1.5x).
+SPEED_FACTOR = 10.0
+NOMINAL_THROW_S = 5.0
+#: current <= this factor x the largest supply over the circuit's resistance (the locked-rotor current, its bound).
+CURRENT_FACTOR = 1.25
 
 
 def _spec(n_machines: int, n_table: int, dt: float) -> mujoco.MjSpec:
@@ -130,18 +139,21 @@ def _load_machines(cfg: Plant, machines: list[Machine]) -> tuple[mujoco.MjModel,
 
 @njit(cache=True)
 def _record_and_control(rec, j, t, x, v, act, stroke, opened_at, still_since, stalled, stall_timeout_s, tail_s,
-                        userdata, off_index):
+                        userdata, off_index, latch):
     """Record sample ``j`` of every machine and play the control circuit; True once every recording has ended.
 
-    Per machine: the contact is open past the stroke (or after a stall cut); a machine that has not moved for
+    Per machine: the contact is open past the stroke (or after a stall cut) and, where ``latch[k]``, stays open
+    (``power_off`` set: the end-stop rebound does not re-energise the motor); a machine that has not moved for
     ``stall_timeout_s`` gets ``power_off`` set in the userdata.
     """
     done = True
     for k in range(x.size):
         rec[j, 0, k], rec[j, 1, k], rec[j, 2, k] = x[k], v[k], act[k]
-        is_open = x[k] >= stroke[k] or stalled[k]
+        is_open = x[k] >= stroke[k] or stalled[k] or (latch[k] and np.isfinite(opened_at[k]))
         if is_open and not np.isfinite(opened_at[k]):
             opened_at[k] = t
+        if is_open and latch[k]:
+            userdata[off_index[k]] = 1.0
         if abs(v[k]) > ph.MOVING_M_S or is_open:
             still_since[k] = np.inf
         else:
@@ -170,15 +182,17 @@ def simulate(cfg: Plant, machines: list[Machine]) -> list[Cycle]:
     opened_at = np.full(n, np.inf)
     still_since = np.full(n, np.inf)
     stalled = np.zeros(n, dtype=bool)
+    latch = np.array([m.params[ph.P["latch_open"]] > 0.5 for m in machines])
     x, v, act, userdata = data.qpos[:n], data.qvel[:n], data.act[:n], data.userdata  # views, updated in place
     last = n_max - 1
     for j in range(n_max):
         if _record_and_control(rec, j, j * table_dt, x, v, act, stroke, opened_at, still_since, stalled,
-                               cfg.stall_timeout_s, cfg.tail_s, userdata, off_index):
+                               cfg.stall_timeout_s, cfg.tail_s, userdata, off_index, latch):
             last = j
             break
         mujoco.mj_step(model, data, nstep=cfg.stride)
-    return [_cycle(cfg, mach, rec[:last + 1, :, k], opened_at[k], bool(stalled[k]))
+    warnings = warning_checks(data)  # per model: a warning cannot be told to one machine, so it marks them all
+    return [_cycle(cfg, mach, rec[:last + 1, :, k], opened_at[k], bool(stalled[k]), warnings)
             for k, mach in enumerate(machines)]
 
 
@@ -211,8 +225,27 @@ def _termination(opened_at: float, stalled: bool) -> dict:
     return {"status": "completed"}
 
 
-def _cycle(cfg: Plant, mach: Machine, rec: np.ndarray, opened_at: float, stalled: bool) -> Cycle:
-    """A recorded cycle from (n, 3) rows [x, v, I]: the voltage seen by the motor, termination, true phase times."""
+def plausibility_checks(mach: Machine, position: np.ndarray, speed: np.ndarray, current: np.ndarray) -> list[str]:
+    """Messages for every recorded quantity outside its physically possible range ([] when plausible).
+
+    The rod within [-1 mm, stroke + 1 mm], its speed within 10x the nominal stroke / 5 s, the current within
+    1.25 x the largest supply over the circuit's resistance (what a locked rotor would draw), all finite.
+    """
+    stroke = mach.params[ph.P["stroke_m"]]
+    v_max = SPEED_FACTOR * stroke / NOMINAL_THROW_S
+    i_max = CURRENT_FACTOR * mach.supply_v * float(np.max(mach.tables[0])) / mach.params[ph.P["resistance_ohm"]]
+    return (bound_check("position_m", position, -STROKE_MARGIN_M, stroke + STROKE_MARGIN_M, "m")
+            + bound_check("speed_m_s", speed, -v_max, v_max, "m/s")
+            + bound_check("current_a", current, -i_max, i_max, "A"))
+
+
+def _cycle(cfg: Plant, mach: Machine, rec: np.ndarray, opened_at: float, stalled: bool,
+           warnings: list[str] = ()) -> Cycle:
+    """A recorded cycle from (n, 3) rows [x, v, I]: the voltage seen by the motor, termination, true phase times.
+
+    ``warnings``: MuJoCo's warnings of the model that stepped it; with any implausible quantity they make the
+    termination ``unstable`` (``dtsim.stability``), the arrays unchanged.
+    """
     table_dt = 1.0 / cfg.record_rate_hz
     tail = int(round(cfg.tail_s * cfg.record_rate_hz))
     last = rec.shape[0] - 1
@@ -226,4 +259,6 @@ def _cycle(cfg: Plant, mach: Machine, rec: np.ndarray, opened_at: float, stalled
     voltage = np.where(closed, supply, 0.0)
     crossings = [float(time[np.argmax(x >= xe)]) if (x >= xe).any() else float("nan") for xe in mach.phase_x_m]
     true = np.array([0.0, *crossings, float(opened_at) if np.isfinite(opened_at) else float("nan")])
-    return Cycle(time, x, v, current, voltage, _termination(opened_at, stalled), true)
+    checks = [*warnings, *plausibility_checks(mach, x, v, current)]
+    termination = unstable_termination(checks) if checks else _termination(opened_at, stalled)
+    return Cycle(time, x, v, current, voltage, termination, true)
