@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from typing import Any
 
@@ -17,6 +18,8 @@ def check_range(name: str, value: float, low: float | None = None, high: float |
     """Raise ``ValueError`` unless ``low <= value <= high`` (either bound may be None)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{name}={value!r} must be a number")
+    if not math.isfinite(value):
+        raise ValueError(f"{name}={value!r} must be a finite number")
     if (low is not None and value < low) or (high is not None and value > high):
         lo = "-inf" if low is None else f"{low:g}"
         hi = "inf" if high is None else f"{high:g}"
@@ -84,18 +87,25 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
             raise ValueError(f"{name}={value!r} must be true or false")
         return bool(value)
     if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
+            return int(value.strip())
         try:
             as_float = float(value)
         except (TypeError, ValueError):
             raise ValueError(f"{name}={value!r} must be an integer") from None
-        if as_float != int(as_float):
+        if not math.isfinite(as_float) or as_float != int(as_float):
             raise ValueError(f"{name}={value!r} must be an integer")
         return int(as_float)
     if tp is float:
         try:
-            return float(value)
+            number = float(value)
         except (TypeError, ValueError):
             raise ValueError(f"{name}={value!r} must be a number") from None
+        if not math.isfinite(number):
+            raise ValueError(f"{name}={value!r} must be a finite number")
+        return number
     if tp is str:
         return str(value)
     raise TypeError(f"unsupported config field type {tp!r} for {name}")

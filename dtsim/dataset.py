@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import json
 import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,11 +24,18 @@ from joblib import Parallel, delayed
 from tqdm import tqdm
 
 from dtsim import config as cfg
+from dtsim import resume as disk
 from dtsim import seeding, versions
-from dtsim.errors import UsageError, ValidationError
+from dtsim.errors import UsageError, ValidationError, machine_error
+from dtsim.lock import DatasetLock
+from dtsim.manifest import MANIFEST, shard_file
+from dtsim.preflight import check_dataset_name, check_output, check_seed, missing_parents
 from dtsim.registry import load_system
-from dtsim.shards import MANIFEST, ShardHeader, fsync_replace, sha256_file, validate_dataset, write_shard
+from dtsim.shards import ShardHeader, sha256_file, validate_dataset, write_shard
+from dtsim.stability import is_unstable, nonfinite_checks, quiet_mujoco_log, unstable_termination
 from dtsim.system import SPLITS, Slot
+
+__all__ = ["MANIFEST", "check_writable", "generate", "make_run", "make_shard", "plan", "shard_file"]
 
 MANIFEST_SCHEMA_VERSION = 1
 
@@ -115,6 +120,7 @@ def make_run(generator: Any, root_seed: int, run_index: int):
     For tests, benchmarks and notebooks: the run's own seed stream and the slot the planner gives it.
     """
     slot = slots(run_splits(generator, root_seed))[run_index]
+    quiet_mujoco_log()
     return generator.run(run_index, seeding.run_rng(root_seed, run_index), slot)
 
 
@@ -149,13 +155,17 @@ def plan(module: str, config: Any, root_seed: int, out_dir: Path,
     return tasks
 
 
-def shard_file(shard_index: int) -> str:
-    """File name of shard ``shard_index``."""
-    return f"shard_{shard_index:05d}.h5"
-
-
 def make_shard(task: ShardTask) -> dict[str, Any]:
-    """Worker: simulate the runs of one shard, write it atomically, return its manifest entry."""
+    """Worker: simulate the runs of one shard, write it atomically, return its manifest entry.
+
+    Every run with non-finite channels is marked unstable (:mod:`dtsim.stability`) unless its generator already
+    did; the entry counts them (``n_unstable``) and carries the first one's message (``first_unstable``, for the
+    parent's summary; not stored).
+
+    Raises:
+        MachineError: the file system refused the shard (its partial file is removed).
+    """
+    quiet_mujoco_log()
     system = importlib.import_module(task.module)
     config = cfg.from_dict(system.Config, task.config)
     generator = system.Generator(config)
@@ -164,6 +174,14 @@ def make_shard(task: ShardTask) -> dict[str, Any]:
         runs = generator.run_batch(list(task.run_indices), rngs, list(task.slots))
     else:
         runs = [generator.run(i, rng, slot) for i, rng, slot in zip(task.run_indices, rngs, task.slots, strict=True)]
+    first_unstable = None
+    for run in runs:
+        if not is_unstable(run.termination):
+            checks = nonfinite_checks(run.channels)
+            if checks:
+                run.termination = unstable_termination(checks)
+        if is_unstable(run.termination) and first_unstable is None:
+            first_unstable = f"run {run.run_index}: {'; '.join(run.termination['checks'])[:160]}"
     header = ShardHeader(
         system=system.SYSTEM, config_json=cfg.to_json(config), root_seed=task.root_seed, n_shards=task.n_shards,
         dt=generator.dt, channels=tuple(generator.channels), classes=tuple(generator.classes),
@@ -172,7 +190,11 @@ def make_shard(task: ShardTask) -> dict[str, Any]:
     )
     path = Path(task.out_dir) / shard_file(task.shard_index)
     splits = {i: slot.split for i, slot in zip(task.run_indices, task.slots, strict=True)}
-    write_shard(path, header, task.shard_index, runs, splits)
+    try:
+        write_shard(path, header, task.shard_index, runs, splits)
+        digest = sha256_file(path)
+    except OSError as exc:
+        raise machine_error(exc, path.stem) from None
     run_counts: dict[str, int] = {}
     step_counts: dict[str, int] = {}
     for run in runs:
@@ -181,79 +203,40 @@ def make_shard(task: ShardTask) -> dict[str, Any]:
         for i, c in zip(ids.tolist(), counts.tolist(), strict=True):
             step_counts[str(i)] = step_counts.get(str(i), 0) + c
     return {
-        "shard_index": task.shard_index, "file": path.name, "sha256": sha256_file(path), "n_runs": len(runs),
+        "shard_index": task.shard_index, "file": path.name, "sha256": digest, "n_runs": len(runs),
         "first_run": task.run_indices[0], "last_run": task.run_indices[-1],
         "label_counts": {"runs": run_counts, "steps": step_counts},
+        "n_unstable": sum(is_unstable(r.termination) for r in runs), "first_unstable": first_unstable,
     }
 
 
-def _write_manifest(out_dir: Path, base: dict[str, Any], entries: dict[int, dict], complete: bool) -> None:
-    body = {**base, "complete": complete, "shards": [entries[k] for k in sorted(entries)]}
-    partial = out_dir / (MANIFEST + ".partial")
-    partial.write_text(json.dumps(body, indent=1, sort_keys=True) + "\n")
-    fsync_replace(partial, out_dir / MANIFEST)
+def _seed(out_dir: Path, root_seed: int | None, resume: bool) -> int:
+    """The dataset's root seed: given, or the stored one on resume (manifest, else shards), or drawn (and printed).
 
-
-def check_writable(out_dir: Path) -> None:
-    """Raise UsageError unless ``out_dir`` exists as a writable directory or can be created; creates nothing."""
-    probe = out_dir
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise UsageError(f"output path {out_dir} is not writable ({probe} is not a writable directory)")
-
-
-def _existing_entries(out_dir: Path, base: dict[str, Any], resume: bool, overwrite: bool) -> dict[int, dict]:
-    """Decide what to do with a dataset already at ``out_dir``; return the shard entries kept for a resume."""
-    has_content = out_dir.exists() and any(out_dir.iterdir())
-    if not has_content:
-        return {}
-    if overwrite:
-        for child in out_dir.iterdir():
-            if child.name == MANIFEST or child.name.startswith("shard_"):
-                child.unlink() if child.is_file() else shutil.rmtree(child)
-        return {}
-    if not resume:
-        raise UsageError(f"{out_dir} already holds a dataset; pass --resume to finish it or --overwrite to replace it")
-    try:
-        old = json.loads((out_dir / MANIFEST).read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}
-    for key in ("system", "config", "root_seed", "runs"):
-        if old.get(key) != base.get(key):
-            raise UsageError(f"cannot resume {out_dir}: its {key} differs from this request (use --overwrite)")
-    kept = {}
-    for entry in old.get("shards", []):
-        path = out_dir / entry["file"]
-        if path.exists() and sha256_file(path) == entry["sha256"]:
-            kept[int(entry["shard_index"])] = entry
-    return kept
-
-
-def _root_seed(out_dir: Path, root_seed: int | None, resume: bool) -> int:
-    """The dataset's root seed: given, or the stored one on resume, or drawn (and printed)."""
-    if root_seed is None and resume and (out_dir / MANIFEST).exists():
-        root_seed = int(json.loads((out_dir / MANIFEST).read_text())["root_seed"])
+    Raises:
+        UsageError: a seed out of range; on resume, a given seed that differs from the stored one, or a folder with
+            content but neither a manifest nor a readable shard to take the seed from.
+    """
+    if root_seed is not None:
+        check_seed(root_seed)
+    if resume and disk.has_content(out_dir):
+        stored = disk.stored_seed(out_dir)
+        if stored is None and root_seed is None:
+            raise UsageError(f"cannot resume {out_dir}: no manifest and no readable shard to take the seed from; "
+                             "pass the --seed it was made with, or --overwrite")
+        if stored is not None and root_seed is not None and stored != root_seed:
+            raise UsageError(f"cannot resume {out_dir}: its seed is {stored}, not --seed={root_seed}")
+        root_seed = stored if stored is not None else root_seed
     if root_seed is None:
         root_seed = seeding.draw_root_seed()
         print(f"root seed: {root_seed}")
-    if root_seed < 0:
-        raise UsageError(f"--seed={root_seed} must be non-negative")
     return root_seed
 
 
-def _remove_partials(out_dir: Path) -> None:
-    """Delete the ``*.partial`` files in ``out_dir``: only a writer that died leaves one behind."""
-    for stale in out_dir.glob("*.partial"):
-        stale.unlink(missing_ok=True)
-
-
 def _run_shards(parallel: Parallel, todo: list[ShardTask], out_dir: Path, base: dict[str, Any],
-                entries: dict[int, dict], progress: bool, check_shared: bool) -> None:
+                entries: dict[int, dict], firsts: dict[int, str], progress: bool, check_shared: bool) -> None:
     """Make the shards of ``todo`` on ``parallel``, recording each finished one in the manifest, under one bar."""
-    _write_manifest(out_dir, base, entries, complete=False)
+    disk.write_manifest(out_dir, base, entries, complete=False)
     with tqdm(total=base["n_runs"], initial=sum(e["n_runs"] for e in entries.values()), unit="run",
               desc=base["dataset"], disable=not progress) as bar:
         for entry in parallel(delayed(make_shard)(t) for t in todo):
@@ -261,24 +244,46 @@ def _run_shards(parallel: Parallel, todo: list[ShardTask], out_dir: Path, base: 
                 raise ValidationError(f"shard {entry['file']} written by a Dask worker is not in {out_dir} here: "
                                       "the output path must be shared storage, at the same path on the client "
                                       "and every worker")
+            first = entry.pop("first_unstable", None)
+            if first:
+                firsts[entry["shard_index"]] = first
             entries[entry["shard_index"]] = entry
-            _write_manifest(out_dir, base, entries, complete=False)
+            disk.write_manifest(out_dir, base, entries, complete=False)
             bar.update(entry["n_runs"])
+
+
+def _preflight(module: str, config: Any, workers: int, scheduler: str | None, backend: str | None) -> None:
+    """Everything that can be checked before anything exists: arguments, dataset name, the generator's sources."""
+    if workers < 1:
+        raise UsageError(f"--workers={workers} must be at least 1")
+    if scheduler is not None and backend is not None:
+        raise UsageError("scheduler and backend exclude each other (the scheduler implies joblib's dask backend)")
+    check_dataset_name(config.dataset_name)
+    generator = importlib.import_module(module).Generator(config)  # an import checks its sources here
+    if callable(getattr(generator, "preflight", None)):
+        generator.preflight()
 
 
 def generate(
     table: dict[str, str], system_name: str, config: Any, out_root: Path, *, root_seed: int | None = None,
     workers: int = 2, resume: bool = False, overwrite: bool = False, progress: bool = True,
     backend: str | None = None, runs: tuple[int, int] | None = None, scheduler: str | None = None,
+    allow_unstable: bool = False,
 ) -> Path:
     """Generate the dataset of ``system_name`` with ``config`` into ``out_root/<dataset name>``.
+
+    Everything is checked before anything is created (arguments, dataset name, seed, output path, the generator's
+    sources); then the folder is made and locked (:class:`dtsim.lock.DatasetLock`: a second writer is refused).
+    A fresh generation that fails removes what it wrote, except after an error of the machine (disk full,
+    permission lost) or an interrupt, which keep the finished shards for ``--resume``.
 
     Args:
         table: the system registry (name -> module path).
         system_name: registered system.
         config: validated config of that system.
         out_root: parent folder; the dataset goes to ``out_root / config.dataset_name``.
-        root_seed: dataset seed; None draws one (or reuses the stored one on resume).
+        root_seed: dataset seed in [0, 2**63 - 1]; None draws one (or, on resume, reuses the stored one: the
+            manifest's, else the shards').
         workers: parallel worker processes (joblib/loky); ignored with ``scheduler`` (the cluster's threads).
         resume: keep finished shards whose checksum matches and make the rest.
         overwrite: delete an existing dataset at the target first.
@@ -289,24 +294,60 @@ def generate(
         scheduler: address of a Dask scheduler (``tcp://HOST:PORT``): run the shards on that cluster (joblib's
             dask backend); ``out_root`` must be on storage shared by this machine and every worker, at the same
             path. None: local joblib workers.
+        allow_unstable: keep runs whose physics broke down (marked ``unstable``; recorded in the manifest) instead
+            of failing.
 
     Returns:
         The dataset folder.
 
     Raises:
-        UsageError: bad arguments, an existing dataset without ``resume``/``overwrite``, an unreachable scheduler,
-            workers whose software differs from this machine's (checked before anything is written).
-        ValidationError: the finished dataset fails validation, or a worker's shard is not visible here (the
-            output folder is not shared).
+        UsageError: bad arguments, an existing dataset without ``resume``/``overwrite``, a folder in use by another
+            writer, an unreachable scheduler, workers whose software differs from this machine's.
+        UnstableError: unstable runs without ``allow_unstable``.
+        MachineError: the file system refused a write (finished shards kept, partial files removed).
+        ValidationError: the finished dataset fails validation, or a worker's shard is not visible here.
     """
     module = load_system(table, system_name).__name__
-    if workers < 1:
-        raise UsageError(f"--workers={workers} must be at least 1")
-    if scheduler is not None and backend is not None:
-        raise UsageError("scheduler and backend exclude each other (the scheduler implies joblib's dask backend)")
+    _preflight(module, config, workers, scheduler, backend)
     out_dir = Path(out_root) / config.dataset_name
-    check_writable(out_dir)
-    root_seed = _root_seed(out_dir, root_seed, resume)
+    check_output(out_dir)
+    if root_seed is not None:
+        check_seed(root_seed)
+    created = missing_parents(out_dir)
+    for folder in created:
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            created = created[created.index(folder) + 1:]
+        except OSError as exc:
+            raise UsageError(f"output path {out_dir}: cannot create {folder} ({os.strerror(exc.errno or 0)})") from None
+    lock = DatasetLock(out_dir)
+    try:
+        lock.acquire()
+    except UsageError:
+        disk.cleanup_created(created)
+        raise
+    state = {"fresh": not disk.has_content(out_dir)}  # becomes True once --overwrite has removed the old dataset
+    try:
+        root_seed = _seed(out_dir, root_seed, resume)
+        _generate_locked(module, system_name, config, out_dir, root_seed, workers, resume, overwrite, progress,
+                         backend, runs, scheduler, allow_unstable, state)
+    except BaseException as exc:
+        disk.remove_partials(out_dir)
+        clean = state["fresh"] and not disk.keeps_on_failure(exc)
+        if clean:
+            disk.cleanup_fresh(out_dir, created)
+        lock.release()
+        raise
+    lock.release()
+    return out_dir
+
+
+def _generate_locked(module: str, system_name: str, config: Any, out_dir: Path, root_seed: int, workers: int,
+                     resume: bool, overwrite: bool, progress: bool, backend: str | None,
+                     runs: tuple[int, int] | None, scheduler: str | None, allow_unstable: bool,
+                     state: dict[str, bool]) -> None:
+    """The generation proper, with the folder made and locked (see :func:`generate`); sets ``state["fresh"]``."""
     tasks = plan(module, config, root_seed, out_dir.absolute(), runs)  # absolute: workers write there
     base = {
         "schema": "dtsim.manifest", "schema_version": MANIFEST_SCHEMA_VERSION, "system": system_name,
@@ -315,6 +356,9 @@ def generate(
     }
     if runs is not None:
         base["runs"] = [int(runs[0]), int(runs[1])]
+    if allow_unstable:
+        base["allow_unstable"] = True
+    firsts: dict[int, str] = {}
     with contextlib.ExitStack() as stack:
         n_jobs, batch_size = None, "auto"
         if scheduler is not None:
@@ -323,16 +367,21 @@ def generate(
             client = stack.enter_context(cluster.dask_backend(scheduler))
             cluster.check_workers(client, versions.collect())
             n_jobs, batch_size = -1, 1  # every worker thread of the cluster; one shard per Dask task
-        entries = _existing_entries(out_dir, base, resume, overwrite)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        _remove_partials(out_dir)  # left by an earlier, interrupted generation
+        entries = disk.existing_entries(out_dir, base, resume, overwrite)
+        state["fresh"] = state["fresh"] or overwrite
+        disk.remove_partials(out_dir)  # left by an earlier, interrupted generation (we hold the lock: no live writer)
         todo = [t for t in tasks if t.shard_index not in entries]
         parallel = Parallel(n_jobs=n_jobs or min(workers, max(1, len(todo))), backend=backend,
                             return_as="generator_unordered", batch_size=batch_size)
-        _run_shards(parallel, todo, out_dir, base, entries, progress, check_shared=scheduler is not None)
-    _remove_partials(out_dir)  # a worker killed mid-write leaves its partial file; its shard was made again
-    _write_manifest(out_dir, base, entries, complete=True)
+        _run_shards(parallel, todo, out_dir, base, entries, firsts, progress, check_shared=scheduler is not None)
+    disk.remove_partials(out_dir)  # a worker killed mid-write leaves its partial file; its shard was made again
+    disk.check_unstable(out_dir, entries, firsts, allow_unstable)
+    disk.write_manifest(out_dir, base, entries, complete=True)
     problems = validate_dataset(out_dir)
     if problems:
         raise ValidationError(f"generated dataset failed validation: {problems[0]} ({len(problems)} problems)")
-    return out_dir
+
+
+def check_writable(out_dir: Path) -> None:
+    """Raise UsageError unless ``out_dir`` exists as a writable folder or can be created (:func:`check_output`)."""
+    check_output(out_dir)

@@ -19,12 +19,12 @@ from typing import Any
 import h5py
 import numpy as np
 
-from dtsim.errors import ValidationError
+from dtsim.manifest import MANIFEST, read_manifest
 from dtsim.system import SPLITS, Channel, ClassInfo, Extra, Run, channel_dicts
 
 SCHEMA = "dtsim.shard"
 SCHEMA_VERSION = 1
-MANIFEST = "manifest.json"
+__all__ = ["MANIFEST", "load_manifest", "validate_dataset", "validate_shard", "write_shard"]
 
 INDEX_DTYPE = np.dtype(
     [
@@ -110,6 +110,16 @@ def write_shard(path: Path, header: ShardHeader, shard_index: int, runs: list[Ru
     """
     runs = sorted(runs, key=lambda r: r.run_index)
     partial = path.with_name(f"{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial")
+    try:
+        _write_file(partial, header, shard_index, runs, splits)
+        fsync_replace(partial, path)
+    except BaseException:
+        partial.unlink(missing_ok=True)  # this attempt's own file only
+        raise
+
+
+def _write_file(partial: Path, header: ShardHeader, shard_index: int, runs: list[Run], splits: dict[int, str]) -> None:
+    """The HDF5 content of one shard, into ``partial``."""
     with h5py.File(partial, "w") as f:
         f.attrs.update(
             {
@@ -135,7 +145,6 @@ def write_shard(path: Path, header: ShardHeader, shard_index: int, runs: list[Ru
         for split in SPLITS:
             members = [r.run_index for r in runs if splits[r.run_index] == split]
             f.create_dataset(f"mask/{split}", data=np.asarray(members, dtype=np.int64))
-    fsync_replace(partial, path)
 
 
 def _write_meta(f: h5py.File, header: ShardHeader) -> None:
@@ -270,12 +279,8 @@ def find_run(shards: Sequence[Path], run_index: int) -> tuple[Path, RunRecord] |
 
 
 def load_manifest(dataset_dir: Path) -> dict[str, Any]:
-    """The dataset's manifest.json (raises ValidationError when missing or unreadable)."""
-    path = Path(dataset_dir) / MANIFEST
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValidationError(f"{path}: cannot read manifest ({exc})") from None
+    """The dataset's manifest.json (raises ValidationError in one line when missing, unreadable or not an object)."""
+    return read_manifest(dataset_dir)
 
 
 def shard_paths(dataset_dir: Path) -> list[Path]:
@@ -290,139 +295,5 @@ def iter_dataset(dataset_dir: Path) -> Iterator[RunRecord]:
         yield from iter_shard(path)
 
 
-# ----------------------------------------------------------------------------------------------- validation
-
-
-def _check(condition: bool, problems: list[str], message: str) -> None:
-    if not condition:
-        problems.append(message)
-
-
-def validate_shard(path: Path) -> list[str]:
-    """Check one shard's schema, shapes, dtypes, finiteness and label invariants; return the problems found."""
-    problems: list[str] = []
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        return [f"{path.name}: not a readable HDF5 file ({exc})"]
-    try:
-        with f:
-            _validate_open_shard(f, path.name, problems)
-    except (KeyError, ValueError, TypeError, OSError, json.JSONDecodeError) as exc:
-        problems.append(f"{path.name}: unreadable content ({type(exc).__name__}: {exc})")
-    return problems
-
-
-def _validate_open_shard(f: h5py.File, name: str, problems: list[str]) -> None:
-    _check(f.attrs.get("schema") == SCHEMA, problems, f"{name}: schema attribute is not {SCHEMA!r}")
-    _check(int(f.attrs.get("schema_version", -1)) == SCHEMA_VERSION, problems, f"{name}: schema_version != 1")
-    for key in ("system", "config", "root_seed", "shard_index", "n_shards", "n_runs", "created_utc", "versions"):
-        _check(key in f.attrs, problems, f"{name}: missing root attribute {key!r}")
-    dt = float(f.attrs["dt"])
-    n_channels = len(json.loads(f["meta"].attrs["channel_names"]))
-    class_ids = {c["class_id"] for c in json.loads(f["meta"].attrs["classes"])}
-    index = f["index"][()]
-    groups = list(f["runs"].values())
-    _check(len(groups) == int(f.attrs["n_runs"]) == index.shape[0], problems, f"{name}: run counts disagree")
-    masks = {s: set(f[f"mask/{s}"][()].tolist()) for s in SPLITS}
-    for s in SPLITS:
-        _check(f[f"mask/{s}"].dtype == np.int64, problems, f"{name}: mask/{s} is not int64")
-    _check(not (masks["train"] & masks["valid"] or masks["train"] & masks["test"] or masks["valid"] & masks["test"]),
-           problems, f"{name}: split masks overlap")
-    run_indices = {int(g.attrs["run_index"]) for g in groups}
-    _check(set().union(*masks.values()) == run_indices, problems, f"{name}: masks do not cover exactly its runs")
-    rows = {int(r["run_index"]): r for r in index}
-    extras_declared = set(f["meta/extras"].keys()) if "meta/extras" in f else set()
-    for g in groups:
-        i = int(g.attrs["run_index"])
-        where = f"{name}: run {i}"
-        time, channels, labels = g["time"], g["channels"], g["labels/step_class"]
-        n = time.shape[0]
-        _check(time.dtype == np.float64 and channels.dtype == np.float32 and labels.dtype == np.int16, problems,
-               f"{where}: wrong dtypes")
-        _check(channels.shape == (n, n_channels) and labels.shape == (n,), problems, f"{where}: wrong shapes")
-        t, x, y = time[()], channels[()], labels[()]
-        _check(bool(np.isfinite(t).all() and np.isfinite(x).all()), problems, f"{where}: NaN or Inf")
-        _check(bool(np.all(np.diff(t) > 0)), problems, f"{where}: time not increasing")
-        _check(set(np.unique(y).tolist()) <= class_ids, problems, f"{where}: unknown class in labels")
-        fault = json.loads(g.attrs["fault"])
-        class_id = int(g.attrs["class_id"])
-        faulty_steps = np.flatnonzero(y == class_id) if class_id != 0 else np.array([], dtype=int)
-        if "extras" in g:
-            unknown = set(g["extras"].keys()) - extras_declared
-            _check(not unknown, problems, f"{where}: extras {sorted(unknown)} not declared under /meta/extras")
-        if fault.get("kind", "none") == "none":
-            _check(class_id == 0 and bool(np.all(y == 0)), problems, f"{where}: nominal run with fault labels")
-        elif "events" in fault:
-            _check_events(fault, y, class_id, dt, where, problems)
-        elif "stages" in fault:
-            _check_stages(fault["stages"], y, class_id, where, problems)
-        else:
-            onset = int(fault["onset_index"])
-            _check(onset == int(round(float(fault["onset_time"]) / dt)), problems,
-                   f"{where}: onset index {onset} != onset time / dt")
-            labelled = faulty_steps.size > 0 and int(faulty_steps[0]) == onset
-            _check(labelled, problems, f"{where}: configured fault is not labelled from its onset index")
-        row = rows.get(i)
-        _check(row is not None and int(row["n_steps"]) == n and int(row["class_id"]) == class_id, problems,
-               f"{where}: index row disagrees with the run")
-        _check(i in masks.get(str(g.attrs["split"]), set()), problems, f"{where}: split attribute disagrees with masks")
-
-
-def _check_events(fault: dict, labels: np.ndarray, class_id: int, dt: float, where: str, problems: list[str]) -> None:
-    """A run with several fault events: as many labelled intervals as events, each from its own onset index."""
-    events = fault["events"]
-    faulty = (labels == class_id).astype(np.int8)
-    starts = np.flatnonzero(np.diff(np.concatenate([[0], faulty])) == 1)
-    _check(starts.size == len(events), problems,
-           f"{where}: {len(events)} fault events configured but {starts.size} labelled intervals")
-    onsets = [int(e["onset_index"]) for e in events]
-    _check(starts.tolist() == sorted(onsets), problems,
-           f"{where}: labelled intervals do not start at the events' onsets")
-    _check(int(fault["onset_index"]) == min(onsets) and int(fault["onset_index"]) == round(fault["onset_time"] / dt),
-           problems, f"{where}: run onset is not the first event's onset index = onset time / dt")
-
-
-def _check_stages(stages: list[dict], labels: np.ndarray, class_id: int, where: str, problems: list[str]) -> None:
-    """A run whose fault escalates: 0 before the first stage, each stage's class from its onset to the next one's."""
-    expected = np.zeros(labels.shape[0], dtype=labels.dtype)
-    onsets = [int(s["onset_index"]) for s in stages]
-    _check(onsets == sorted(onsets) and bool(stages) and int(stages[-1]["class_id"]) == class_id, problems,
-           f"{where}: fault stages are not in time order ending in the run's class")
-    for stage in stages:
-        expected[int(stage["onset_index"]):] = int(stage["class_id"])
-    _check(bool(np.array_equal(labels, expected)), problems, f"{where}: labels do not follow the fault's stages")
-
-
-def validate_dataset(dataset_dir: Path) -> list[str]:
-    """Validate a whole dataset: manifest, checksums, every shard, and run indices / masks across shards."""
-    dataset_dir = Path(dataset_dir)
-    try:
-        manifest = load_manifest(dataset_dir)
-    except ValidationError as exc:
-        return [str(exc)]
-    problems: list[str] = []
-    _check(manifest.get("complete") is True, problems, "manifest: generation did not complete")
-    seen: list[int] = []
-    for entry in manifest["shards"]:
-        path = dataset_dir / entry["file"]
-        if not path.exists():
-            problems.append(f"{entry['file']}: missing")
-            continue
-        if sha256_file(path) != entry["sha256"]:
-            problems.append(f"{entry['file']}: sha256 does not match the manifest (corrupted or changed)")
-            continue
-        shard_problems = validate_shard(path)
-        problems += shard_problems
-        if not shard_problems:
-            with h5py.File(path, "r") as f:
-                seen += f["index"]["run_index"].tolist()
-    if not problems:
-        if "runs" in manifest:  # a subset of a dataset's runs (``generate --runs START:STOP``)
-            start, stop = (int(v) for v in manifest["runs"])
-            _check(sorted(seen) == list(range(start, stop)) and int(manifest["n_runs"]) == stop - start, problems,
-                   f"dataset: run indices are not exactly {start}..{stop - 1} once each")
-        else:
-            _check(sorted(seen) == list(range(int(manifest["n_runs"]))), problems,
-                   "dataset: run indices are not exactly 0..n_runs-1 once each")
-    return problems
+# Validation lives in dtsim.validate (re-exported here: ``from dtsim.shards import validate_dataset`` keeps working).
+from dtsim.validate import validate_dataset, validate_shard  # noqa: E402

@@ -3,7 +3,7 @@
 A generator whose run is not physically trustworthy (MuJoCo warned: NaN, Inf or huge accelerations; or a quantity
 left its physically possible range: a rod beyond its stroke, a joint faster than its drive can turn it) returns the
 run as it is, arrays untouched, with ``termination = unstable_termination([...messages...])``. The engine
-(:mod:`dtsim.dataset`) also marks every run with non-finite channels or extras, counts unstable runs per shard in
+(:mod:`dtsim.dataset`) also marks every run with non-finite channels, counts unstable runs per shard in
 the manifest (``n_unstable``) and fails the generation unless ``--allow-unstable``; ``validate`` counts them.
 
 ``mujoco`` is imported only inside the functions that need it (the studies import ``dtsim`` without MuJoCo).
@@ -88,15 +88,13 @@ def bound_check(name: str, values: np.ndarray, low: float, high: float, unit: st
     return []
 
 
-def nonfinite_checks(channels: np.ndarray, extras: dict[str, np.ndarray]) -> list[str]:
-    """Messages for non-finite values in a run's channels or float extras (what the engine checks of every run)."""
-    out = []
-    arrays = {"channels": channels, **{f"extras/{k}": v for k, v in extras.items()}}
-    for name, array in arrays.items():
-        array = np.asarray(array)
-        if array.dtype.kind == "f" and not np.isfinite(array).all():
-            out.append(f"non-finite values in {name} ({int((~np.isfinite(array)).sum())} of {array.size})")
-    return out
+def nonfinite_checks(channels: np.ndarray) -> list[str]:
+    """A message if a run's channels hold NaN or Inf (what the engine checks of every run), else ``[]``.
+
+    Extras are not checked: some carry NaN on purpose (a feature of a phase a stalled cycle never reached).
+    """
+    bad = int((~np.isfinite(np.asarray(channels, dtype=float))).sum())
+    return [f"non-finite values in channels ({bad} of {np.asarray(channels).size})"] if bad else []
 
 
 def quiet_mujoco_log() -> None:

@@ -12,8 +12,10 @@ Examples:
     python -m generators ablation data/point_machine --variants emi,sag,all --out data/point_machine_ablation
         # the point machine's test records again, same seeds, each artefact switched off (paper Table 11)
 
-Bad input (unknown system or preset, out-of-range value, unwritable output) prints one line and exits with code 2,
-writing nothing.
+Bad input (unknown system or preset, out-of-range or non-finite value, bad seed or dataset name, unwritable output,
+a folder another generation is writing) prints one line and exits with code 2, writing nothing. Unstable runs
+(without --allow-unstable), a full disk or a lost permission print one line and exit with code 1; after the
+latter two the finished shards are kept and --resume continues.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--resume", action="store_true", help="keep finished shards, make the rest")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
+    gen.add_argument("--allow-unstable", action="store_true",
+                     help="keep runs whose physics broke down (marked unstable, counted by validate) instead of "
+                          "failing")
     gen.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                      help="run on the Dask cluster of this scheduler (joblib's dask backend); --out must be "
                           "shared storage at the same path on every worker. Output identical to a local run")
@@ -75,7 +80,7 @@ def _parse_runs(text: str | None) -> tuple[int, int] | None:
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
     from dtsim import config as cfg
-    from dtsim.errors import UsageError, ValidationError
+    from dtsim.errors import MachineError, UnstableError, UsageError, ValidationError
     from dtsim.registry import load_system, preset
 
     args = _parser().parse_args(argv)
@@ -107,14 +112,17 @@ def main(argv: list[str] | None = None) -> int:
         started = time.perf_counter()
         out = generate(REGISTRY, args.system, config, args.out, root_seed=args.seed, workers=args.workers,
                        resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress, runs=runs,
-                       scheduler=args.scheduler)
+                       scheduler=args.scheduler, allow_unstable=args.allow_unstable)
         print(f"wrote {out} in {time.perf_counter() - started:.1f} s (validated)")
         return 0
     except (UsageError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except ValidationError as exc:
+    except (ValidationError, MachineError, UnstableError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # an error of the machine outside the shard writer (e.g. reading a source mid-run)
+        print(f"error: {exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else ""), file=sys.stderr)
         return 1
 
 

@@ -1,0 +1,161 @@
+"""manifest.json: reading it safely, its own schema, and the checks of the manifest against the shards on disk.
+
+``validate`` never trusts the manifest: the manifest's system, config, root seed, run counts, run ranges and label
+counts must be what the shards hold, its shard list must be exactly the shard files on disk, and nothing else may
+lie in the folder (:data:`dtsim.lock.LOCK_NAME` excepted). The layout is in docs/shards.md.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from dtsim.errors import ValidationError
+from dtsim.lock import LOCK_NAME
+from dtsim.stability import is_unstable
+
+MANIFEST = "manifest.json"
+MANIFEST_SCHEMA = "dtsim.manifest"
+MANIFEST_SCHEMA_VERSION = 1
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+def shard_file(shard_index: int) -> str:
+    """File name of shard ``shard_index``."""
+    return f"shard_{shard_index:05d}.h5"
+
+
+def read_manifest(dataset_dir: Path) -> dict[str, Any]:
+    """The dataset's manifest.json as a dict (ValidationError in one line when missing, unreadable or not a dict)."""
+    path = Path(dataset_dir) / MANIFEST
+    try:
+        body = json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise ValidationError(f"{path}: missing (not a dtsim dataset, or its generation never started)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ValidationError(f"{path}: cannot read manifest ({type(exc).__name__}: {exc})") from None
+    if not isinstance(body, dict):
+        raise ValidationError(f"{path}: manifest is a JSON {type(body).__name__}, not an object")
+    return body
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+_TOP = {"system": str, "dataset": str, "config": dict, "root_seed": "int", "n_runs": "int", "n_shards": "int",
+        "complete": bool, "shards": list}
+_ENTRY = {"shard_index": "int", "file": str, "sha256": str, "n_runs": "int", "first_run": "int", "last_run": "int",
+          "label_counts": dict}
+
+
+def _typed(body: dict, spec: dict, where: str) -> list[str]:
+    problems = []
+    for key, kind in spec.items():
+        if key not in body:
+            problems.append(f"{where}: missing key {key!r}")
+        elif not (_is_int(body[key]) if kind == "int" else isinstance(body[key], kind)):
+            problems.append(f"{where}: {key} = {str(body[key])[:40]!r} is not a{'n' if kind == 'int' else ''} "
+                            f"{'integer' if kind == 'int' else kind.__name__}")
+    return problems
+
+
+def schema_problems(manifest: dict[str, Any]) -> list[str]:
+    """The manifest's own schema: keys, types, shard entries and their sums (empty when it holds)."""
+    problems = []
+    if manifest.get("schema") != MANIFEST_SCHEMA:
+        problems.append(f"manifest: schema is {str(manifest.get('schema'))[:40]!r}, not {MANIFEST_SCHEMA!r}")
+    if manifest.get("schema_version") != MANIFEST_SCHEMA_VERSION:
+        problems.append(f"manifest: schema_version is {str(manifest.get('schema_version'))[:20]!r}, not 1")
+    problems += _typed(manifest, _TOP, "manifest")
+    if problems:
+        return problems
+    if manifest["root_seed"] < 0:
+        problems.append(f"manifest: root_seed {manifest['root_seed']} is negative")
+    for k, entry in enumerate(manifest["shards"]):
+        if not isinstance(entry, dict):
+            problems.append(f"manifest: shards[{k}] is not an object")
+            continue
+        where = f"manifest: shards[{k}]"
+        entry_problems = _typed(entry, _ENTRY, where)
+        problems += entry_problems
+        if entry_problems:
+            continue
+        if entry["file"] != shard_file(entry["shard_index"]):
+            problems.append(f"{where}: file {entry['file'][:40]!r} is not {shard_file(entry['shard_index'])!r}")
+        if not _SHA256.fullmatch(entry["sha256"]):
+            problems.append(f"{where}: sha256 is not 64 hex digits")
+        if not entry["first_run"] <= entry["last_run"] or entry["n_runs"] < 1:
+            problems.append(f"{where}: run range {entry['first_run']}..{entry['last_run']} of {entry['n_runs']} runs")
+    if problems:
+        return problems
+    indices = [e["shard_index"] for e in manifest["shards"]]
+    if len(set(indices)) != len(indices):
+        problems.append("manifest: a shard is listed twice")
+    if manifest["n_shards"] != len(manifest["shards"]):
+        problems.append(f"manifest: n_shards {manifest['n_shards']} but {len(manifest['shards'])} shards listed")
+    if manifest["n_runs"] != sum(e["n_runs"] for e in manifest["shards"]):
+        problems.append(f"manifest: n_runs {manifest['n_runs']} is not the sum of its shards' runs")
+    runs = manifest.get("runs")
+    if runs is not None and not (isinstance(runs, list) and len(runs) == 2 and all(_is_int(v) for v in runs)):
+        problems.append("manifest: runs is not [START, STOP]")
+    return problems
+
+
+def shard_facts(f: h5py.File) -> dict[str, Any]:
+    """What a shard holds that its manifest entry describes: attributes, run indices, label and unstable counts."""
+    run_counts: dict[str, int] = {}
+    step_counts: dict[str, int] = {}
+    unstable = 0
+    first = None
+    for g in f["runs"].values():
+        class_id = str(int(g.attrs["class_id"]))
+        run_counts[class_id] = run_counts.get(class_id, 0) + 1
+        ids, counts = np.unique(g["labels/step_class"][()], return_counts=True)
+        for i, c in zip(ids.tolist(), counts.tolist(), strict=True):
+            step_counts[str(i)] = step_counts.get(str(i), 0) + c
+        termination = json.loads(g.attrs["termination"])
+        if is_unstable(termination):
+            unstable += 1
+            if first is None:
+                first = f"run {int(g.attrs['run_index'])}: {'; '.join(termination.get('checks', []))[:160]}"
+    indices = f["index"]["run_index"].tolist()
+    return {"system": str(f.attrs["system"]), "config": json.loads(f.attrs["config"]),
+            "root_seed": int(f.attrs["root_seed"]), "shard_index": int(f.attrs["shard_index"]),
+            "n_shards": int(f.attrs["n_shards"]), "n_runs": len(indices), "run_indices": indices,
+            "label_counts": {"runs": run_counts, "steps": step_counts}, "n_unstable": unstable,
+            "first_unstable": first}
+
+
+def entry_problems(manifest: dict[str, Any], entry: dict[str, Any], facts: dict[str, Any]) -> list[str]:
+    """The manifest (and its entry of this shard) against what the shard holds."""
+    name = entry["file"]
+    problems = []
+    for key in ("system", "config", "root_seed"):
+        if manifest[key] != facts[key]:
+            problems.append(f"{name}: manifest {key} differs from the shard's ({str(facts[key])[:60]})")
+    if facts["shard_index"] != entry["shard_index"]:
+        problems.append(f"{name}: shard_index attribute {facts['shard_index']} != manifest {entry['shard_index']}")
+    indices = facts["run_indices"]
+    if facts["n_runs"] != entry["n_runs"] or not indices or (min(indices), max(indices)) != (
+            entry["first_run"], entry["last_run"]):
+        problems.append(f"{name}: manifest says {entry['n_runs']} runs {entry['first_run']}..{entry['last_run']}, "
+                        f"the shard holds {facts['n_runs']}")
+    counts = entry["label_counts"]
+    for kind in ("runs", "steps"):  # hand-made manifests of older tests may leave them empty
+        if counts.get(kind) and counts[kind] != facts["label_counts"][kind]:
+            problems.append(f"{name}: manifest label_counts.{kind} differ from the shard's labels")
+    if int(entry.get("n_unstable", facts["n_unstable"])) != facts["n_unstable"]:
+        problems.append(f"{name}: manifest n_unstable {entry.get('n_unstable')} != {facts['n_unstable']} in the shard")
+    return problems
+
+
+def stray_files(dataset_dir: Path, manifest: dict[str, Any]) -> list[str]:
+    """Everything in the folder that is neither the manifest, a listed shard nor the lock file, by name."""
+    expected = {MANIFEST, LOCK_NAME} | {e["file"] for e in manifest["shards"]}
+    return sorted(p.name for p in Path(dataset_dir).iterdir() if p.name not in expected)
