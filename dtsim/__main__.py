@@ -8,7 +8,8 @@ Examples:
     python -m dtsim plot data/staubli_tx60 --run 42 --out run42.png             # every channel, fault shaded
     python -m dtsim render data/staubli_tx60 --run 42 --out run42.mp4           # replay the run through its model
 
-``validate`` exits 0 when everything holds, 1 on the first problems found (each printed), 2 on a bad path.
+``validate`` exits 0 when everything holds, 1 on the problems found (each printed on its own line: the manifest
+against the shards, stray files, unstable runs, ...), 2 on a bad path.
 Every command exits 2 with one line on bad input and writes nothing then. ``python -m dtsim COMMAND --help`` shows a
 command's options.
 """
@@ -102,16 +103,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "info":
         try:
             _info(args.path)
-        except (ValidationError, OSError, KeyError) as exc:
-            print(f"error: cannot read {args.path}: {exc}", file=sys.stderr)
+        except (ValidationError, OSError, KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            print(f"error: cannot read {args.path}: {type(exc).__name__}: {str(exc)[:200]}", file=sys.stderr)
             return 1
         return 0
-    problems = validate_dataset(args.path) if args.path.is_dir() else validate_shard(args.path)
+    notes: list[str] = []
+    problems = validate_dataset(args.path, notes) if args.path.is_dir() else validate_shard(args.path)
     for p in problems:
         print(f"invalid: {p}", file=sys.stderr)
     if problems:
         return 1
-    print(f"{args.path}: valid")
+    print(f"{args.path}: valid" + "".join(f" ({n})" for n in notes))
     return 0
 
 

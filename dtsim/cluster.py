@@ -173,8 +173,12 @@ PROVENANCE = ("created_utc", "versions")
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m dtsim.cluster compare A B``: exit 0 when two datasets hold byte-identical arrays, else 1."""
+    """``python -m dtsim.cluster compare A B``: exit 0 when two datasets hold identical arrays, 1 when they differ.
+
+    Exit 2 (one line) when either is not a dataset folder (missing, or without shards).
+    """
     import argparse
+    import sys
 
     parser = argparse.ArgumentParser(prog="python -m dtsim.cluster",
                                      description="Compare two dataset folders (e.g. a Dask and a local run).")
@@ -185,6 +189,11 @@ def main(argv: list[str] | None = None) -> int:
     cmp.add_argument("--arrays", action="store_true",
                      help="compare the arrays only (outside /meta), ignoring every attribute")
     args = parser.parse_args(argv)
+    for folder in (args.a, args.b):
+        if not folder.is_dir() or not any(folder.glob("shard_*.h5")):
+            why = "does not exist" if not folder.exists() else "is not a dataset folder (no shard_*.h5)"
+            print(f"error: {folder} {why}", file=sys.stderr)
+            return 2
     problems, counts = compare_datasets(args.a, args.b, arrays_only=args.arrays)
     for line in problems[:20]:
         print(line)

@@ -159,3 +159,39 @@ def stray_files(dataset_dir: Path, manifest: dict[str, Any]) -> list[str]:
     """Everything in the folder that is neither the manifest, a listed shard nor the lock file, by name."""
     expected = {MANIFEST, LOCK_NAME} | {e["file"] for e in manifest["shards"]}
     return sorted(p.name for p in Path(dataset_dir).iterdir() if p.name not in expected)
+
+
+def check_study_dataset(path: Path, systems: tuple[str, ...], option: str = "--data") -> dict[str, Any]:
+    """The manifest of the dataset a study reads, if it is one of ``systems`` and complete (for the training CLIs).
+
+    Raises:
+        ValueError: one line naming the option: no dataset there, a damaged manifest, another system's dataset, or
+            an unfinished generation.
+    """
+    path = Path(path)
+    if not (path / MANIFEST).is_file():
+        raise ValueError(f"no dataset at {path} ({option}; run `make datasets` first)")
+    try:
+        manifest = read_manifest(path)
+    except ValidationError as exc:
+        raise ValueError(f"{option}: {exc}") from None
+    problems = schema_problems(manifest)
+    if problems:
+        raise ValueError(f"{option} {path}: {problems[0]}")
+    if manifest["system"] not in systems:
+        raise ValueError(f"{option} {path} holds a {manifest['system']} dataset; this study reads "
+                         f"{' or '.join(systems)}")
+    if manifest["complete"] is not True:
+        raise ValueError(f"{option} {path}: its generation did not complete (finish it with generate --resume)")
+    return manifest
+
+
+def check_study_output(path: Path, option: str = "--out") -> None:
+    """Raise ValueError (one line naming ``option``) unless ``path`` is, or can be made, a writable folder."""
+    from dtsim.errors import UsageError
+    from dtsim.preflight import check_output
+
+    try:
+        check_output(Path(path))
+    except UsageError as exc:
+        raise ValueError(f"{option}: {exc}") from None

@@ -40,6 +40,7 @@ from tqdm import tqdm
 
 from dtsim import versions
 from dtsim.data import ShardDataset, window_labels
+from dtsim.manifest import check_study_dataset, check_study_output
 from dtsim.shards import load_manifest, read_header, shard_paths
 from training import pieces
 from training.plots import confusion_matrix_png, training_curves_png
@@ -357,8 +358,8 @@ def _configs(args: argparse.Namespace) -> list[Config]:
     cfg = Config(data=args.data, out=args.out, model=args.model, split=args.split, max_epochs=args.max_epochs,
                  patience=args.patience, batch_size=args.batch_size, seed=args.seed, threads=args.threads,
                  inputs=args.inputs, device=args.device)
-    if not (Path(cfg.data) / "manifest.json").exists():
-        raise ValueError(f"no dataset at {cfg.data} (run `make datasets` first)")
+    check_study_dataset(Path(cfg.data), ("staubli_tx60",))  # the TX60's dataset, complete (else one line, exit 2)
+    check_study_output(Path(cfg.out))  # before any training starts
     return [replace(cfg, split=p) for p in (("run", "window") if cfg.split == "both" else (cfg.split,))]
 
 

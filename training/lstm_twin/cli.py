@@ -32,6 +32,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from dtsim.manifest import check_study_dataset, check_study_output
 from training import pieces
 from training.lstm_twin import report
 from training.lstm_twin.config import EXPERIMENTS, LINEAR_RPU_REFERENCE, PAPER_RPU, Config, parse_set
@@ -120,10 +121,11 @@ def config_from_args(args: argparse.Namespace) -> Config:
                  from_checkpoint=args.from_checkpoint, seed=args.seed, threads=args.threads, device=args.device,
                  resume=args.resume)
     cfg = replace(cfg, **parse_set(args.set))
-    paths = {"sim": cfg.data, "sim_stall": cfg.stall, "real_eq1": cfg.real_eq1, "real": cfg.real}
-    for path in (paths[e] for e in _experiments(cfg)):
-        if not (Path(path) / "manifest.json").exists():
-            raise ValueError(f"no dataset at {path} (run `make datasets` first)")
+    paths = {"sim": ("--data", cfg.data, "armpi_fpv"), "sim_stall": ("--stall", cfg.stall, "armpi_fpv"),
+             "real_eq1": ("--real-eq1", cfg.real_eq1, "armpi_real"), "real": ("--real", cfg.real, "armpi_real")}
+    for option, path, system in (paths[e] for e in _experiments(cfg)):
+        check_study_dataset(Path(path), (system,), option)  # the system this experiment reads (else one line)
+    check_study_output(Path(cfg.out))
     if cfg.from_checkpoint and not (Path(cfg.out) / "sim" / "checkpoint.pt").exists():
         raise ValueError(f"--from-checkpoint: no {Path(cfg.out) / 'sim' / 'checkpoint.pt'}")
     pieces.resolve_device(cfg.device)

@@ -45,6 +45,7 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 
 from dtsim.errors import ValidationError
+from dtsim.manifest import check_study_dataset, check_study_output
 from training.pieces import is_current, resolve_device, set_threads, write_json
 from training.point_machine.ablation import check_ablation_inputs, run_ablation
 from training.point_machine.config import EXPERIMENTS, PROFILES, VARIANTS, Config
@@ -159,14 +160,14 @@ def plan(argv: list[str]) -> list[tuple[Path, dict]]:
 
 def _check_datasets(cfg: Config, experiments: list[str]) -> None:
     """Raise ValueError naming the option of the first dataset the experiments need and that is missing."""
-    needed = {"data": cfg.data}
+    needed = {"data": (cfg.data, "point_machine")}
     if "cross" in experiments:
-        needed["data_b"] = cfg.data_b
+        needed["data_b"] = (cfg.data_b, "point_machine")
     if "degradation" in experiments:
-        needed["data_degradation"] = cfg.data_degradation
-    for key, path in needed.items():
-        if not (Path(path) / "manifest.json").exists():
-            raise ValueError(f"no dataset at {path} (--{key.replace('_', '-')}; run `make datasets` first)")
+        needed["data_degradation"] = (cfg.data_degradation, "point_machine_degradation")
+    for key, (path, system) in needed.items():  # present, complete and of the system the study reads
+        check_study_dataset(Path(path), (system,), f"--{key.replace('_', '-')}")
+    check_study_output(Path(cfg.out))
 
 
 def main(argv: list[str] | None = None) -> int:
