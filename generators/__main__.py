@@ -21,6 +21,7 @@ latter two the finished shards are kept and --resume continues.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -123,6 +124,12 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except OSError as exc:  # an error of the machine outside the shard writer (e.g. reading a source mid-run)
         print(f"error: {exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else ""), file=sys.stderr)
+        return 1
+    except Exception as exc:  # a generator that failed (e.g. a simulation that diverged): one line, the rest cleaned
+        if os.environ.get("DTSIM_TRACEBACK"):
+            raise
+        text = " ".join(str(exc).split())[:300]
+        print(f"error: {type(exc).__name__}: {text} (DTSIM_TRACEBACK=1 shows the traceback)", file=sys.stderr)
         return 1
 
 

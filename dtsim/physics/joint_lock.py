@@ -17,6 +17,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from dtsim.stability import warning_counts
+
 #: Control vector of a rollout: actuator controls followed by every equality's active flag.
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE
 #: Full physics state: time, qpos, qvel, act, ... (what a rollout returns per step).
@@ -66,7 +68,7 @@ def lock_now(model: mujoco.MjModel, data: mujoco.MjData, state: np.ndarray, cont
 
 def rollout_with_events(
     model: mujoco.MjModel, data: mujoco.MjData, state: np.ndarray, control: np.ndarray,
-    events: list[tuple[int, Callable[[np.ndarray, np.ndarray], Any]]],
+    events: list[tuple[int, Callable[[np.ndarray, np.ndarray], Any]]], warnings: dict[str, int] | None = None,
 ) -> tuple[np.ndarray, list[Any]]:
     """Step ``control`` from ``state`` natively, pausing at each event's step to change the model or the controls.
 
@@ -77,6 +79,8 @@ def rollout_with_events(
         control: (n_steps, nu + neq) controls followed by the equality flags.
         events: (step, apply) pairs in any order; ``apply(state, control_rest)`` is called with the full-physics
             state at that step and the (writable) controls from that step on, and may return a value.
+        warnings: if given, receives the sum of MuJoCo's warning counters over the rollouts, by name
+            (:func:`dtsim.stability.warning_counts`; each rollout clears them and stops at the first warning).
 
     Returns:
         ((n_steps, n_sensordata) sensor rows, row k after step k; what each event's ``apply`` returned, in step
@@ -87,14 +91,23 @@ def rollout_with_events(
     for step, apply in sorted(events, key=lambda e: e[0]):
         if step > at:
             states, sensors = rollout.rollout(model, data, current, control[None, at:step], control_spec=CONTROL_SPEC)
+            _add_warnings(warnings, data)
             pieces.append(sensors[0])
             current = states[0, -1]
             at = step
         results.append(apply(current, control[at:]))
     if at < control.shape[0]:
         _, sensors = rollout.rollout(model, data, current, control[None, at:], control_spec=CONTROL_SPEC)
+        _add_warnings(warnings, data)
         pieces.append(sensors[0])
     return np.concatenate(pieces), results
+
+
+def _add_warnings(total: dict[str, int] | None, data: mujoco.MjData) -> None:
+    """Add ``data``'s MuJoCo warning counters to ``total`` (nothing when ``total`` is None)."""
+    if total is not None:
+        for name, n in warning_counts(data).items():
+            total[name] = total.get(name, 0) + n
 
 
 def rollout_with_lock(

@@ -7,12 +7,13 @@ import functools
 import numpy as np
 
 from dtsim.physics.mjcf import compiled_xml
+from dtsim.stability import bound_check, unstable_termination
 from dtsim.system import Run, Slot
 from generators.armpi_fpv import faults, servo_model
 from generators.armpi_fpv.channels import TEMPERATURE_6_CLEAN, sim_channels, sim_classes
 from generators.armpi_fpv.config import FAULT_CLASS, Config
 from generators.armpi_fpv.fitting import smooth_voltage
-from generators.armpi_fpv.kinematics import ACTUATOR_IDS, JOINTS, SERVO_IDS, q_to_units
+from generators.armpi_fpv.kinematics import ACTUATOR_IDS, ID_ORDER, JOINTS, SERVO_IDS, q_to_units
 from generators.armpi_fpv.servo_model import Structure
 from generators.armpi_fpv.simulator import SCENE, Simulator
 from generators.armpi_fpv.supply import bus_voltages
@@ -20,6 +21,11 @@ from generators.armpi_fpv.supply import bus_voltages
 #: What a renderer replays: the true joint angle of servo k -> its MJCF joint (servo 1 drives the gripper's
 #: r_joint; its mirrored finger l_joint follows through the model's ``gripper_mimic`` joint equality).
 REPLAY = {f"position_rad_{k}": JOINTS[ACTUATOR_IDS.index(k)] for k in SERVO_IDS}
+
+
+#: A servo turning faster than this many times its powered slew speed is not physics (gravity can carry a link past
+#: the slew, not twice as fast: in the first three sessions of the tiny preset the fastest servo reaches 0.51 of it).
+SPEED_FACTOR = 2.0
 
 
 class Generator:
@@ -79,9 +85,26 @@ class Generator:
         channels = np.concatenate([*shown, physics["q_ids"], volts, temps, heat], axis=1)
         params = {"ambient_c": ambient.round(3).tolist(), "cube_mass_kg": cube_mass, "n_tasks": cfg.tasks_per_session,
                   "tasks": physics["tasks"]}
-        return Run(run_index=run_index, time=np.arange(n) * self.dt, channels=channels, step_class=step_class,
-                   class_id=FAULT_CLASS if events else 0, fault=faults.fault_record(cfg.faults.kind, events, self.dt),
-                   params=params, extras=extras, replay=REPLAY)
+        run = Run(run_index=run_index, time=np.arange(n) * self.dt, channels=channels, step_class=step_class,
+                  class_id=FAULT_CLASS if events else 0, fault=faults.fault_record(cfg.faults.kind, events, self.dt),
+                  params=params, extras=extras, replay=REPLAY)
+        checks = self.stability_checks(physics)
+        if checks:  # the arrays stay as simulated; the run is marked (the engine refuses it without --allow-unstable)
+            run.termination = unstable_termination(checks)
+        return run
+
+    def stability_checks(self, physics: dict) -> list[str]:
+        """Why a session's physics cannot be trusted (empty when it can).
+
+        MuJoCo's warnings, and any servo faster than :data:`SPEED_FACTOR` times its powered slew speed (torque
+        limit / back-EMF damping, read from the MJCF: 4.36 rad/s for the arm servos, 10 rad/s for the gripper).
+        """
+        m, sim = self.sim.model, self.sim
+        slew = (m.actuator_forcerange[sim.actuators, 1] / sim.damping)[ID_ORDER]
+        checks = [f"MuJoCo warning {name} x{count}" for name, count in physics["warnings"].items()]
+        for k, (fastest, limit) in enumerate(zip(physics["max_speed"], SPEED_FACTOR * slew, strict=True), 1):
+            checks += bound_check(f"|qd| of servo {k}", np.array([fastest]), 0.0, float(limit), "rad/s")
+        return checks
 
     def _temperatures(self, physics: dict, units_read: np.ndarray, volts_read: np.ndarray,
                       first: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

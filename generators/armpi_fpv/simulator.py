@@ -23,6 +23,7 @@ from mujoco import rollout
 
 from dtsim.physics.joint_lock import CONTROL_SPEC, STATE_SPEC, qpos_in_state
 from dtsim.physics.mjcf import model_path
+from dtsim.stability import warning_counts
 from generators.armpi_fpv.config import Config
 from generators.armpi_fpv.kinematics import ACTUATOR_IDS, ID_ORDER, JOINTS, REST_UNITS, ik, units_to_q
 
@@ -45,6 +46,7 @@ class _Session:
         step: physics steps done since the start of the recording.
         chunks: sensor rows of every rollout chunk, (steps, 18) each: q, qdot, actuator force in MJCF order.
         controls: the control rows of every chunk (kept when asked, for a bare ``mj_step`` replay).
+        warnings: MuJoCo's warning counters summed over the settling and every rollout, by name.
     """
 
     state: np.ndarray
@@ -53,6 +55,7 @@ class _Session:
     step: int = 0
     chunks: list[np.ndarray] = field(default_factory=list)
     controls: list[np.ndarray] | None = None
+    warnings: dict[str, int] = field(default_factory=dict)
 
 
 class Simulator:
@@ -146,6 +149,8 @@ class Simulator:
         Returns:
             dict with, at the record rate: ``q`` (n, 6) rad in MJCF joint order, ``q_ids`` the same in servo-ID
             order; ``tau2`` (n, 6) (N m)^2, ``speed`` (n, 6) rad/s and ``current`` (n, 6) A in servo-ID order;
+            ``max_speed`` (6,) rad/s the largest |joint speed| over every physics step, servo-ID order;
+            ``warnings`` MuJoCo's warning counters over the session, by name ({} when clean);
             ``tasks`` the drawn pick/place points; with ``keep_controls``, ``controls``: one
             (steps, nu + neq) array per rollout chunk (ctrl, then eq_active), the commands a bare ``mj_step``
             loop needs to replay the session.
@@ -154,8 +159,9 @@ class Simulator:
         m.body_mass[self.cube] = cube_mass
         m.body_inertia[self.cube] = cube_mass * 0.03**2 / 6.0
         state, q_target = self._settle(rng)
+        settle_warnings = warning_counts(self.data)
         loop = _Session(state, q_target, [(onset * self.stride, (onset + n) * self.stride) for onset, n in stalls],
-                        controls=[] if keep_controls else None)
+                        controls=[] if keep_controls else None, warnings=settle_warnings)
         tasks = []
         for task_index in range(self.config.tasks_per_session):
             moves, record = self._plan_task(rng, loop.state, task_index)
@@ -164,7 +170,7 @@ class Simulator:
                 n = int(round(rng.uniform(*self.config.task.slot_s) / self.config.physics_dt_s))
                 self._move(loop, np.concatenate([arm, [grip]]), duration, weld, n, task_index)
         out = self._record(loop.chunks)
-        out.update(tasks=tasks)
+        out.update(tasks=tasks, warnings=loop.warnings)
         if keep_controls:
             out["controls"] = loop.controls
         return out
@@ -246,6 +252,8 @@ class Simulator:
                 m.eq_data[self.lock, 0] = qpos_in_state(m, self.scratch, loop.state, "joint1")
             states, sensors = rollout.rollout(m, self.data, loop.state, control[None, lo:hi],
                                               control_spec=CONTROL_SPEC)
+            for name, count in warning_counts(self.data).items():
+                loop.warnings[name] = loop.warnings.get(name, 0) + count
             if not np.isfinite(states[0, -1]).all():
                 raise RuntimeError(f"task {task_index}: the simulation diverged")
             loop.state = states[0, -1].copy()
@@ -289,7 +297,8 @@ class Simulator:
         current = np.abs(blocks).mean(axis=1) / self.config.electrical.kt_nm_per_a
         q_rec = q[::stride]
         return {"q": q_rec, "q_ids": q_rec[:, ID_ORDER], "tau2": tau2[:, ID_ORDER],
-                "speed": np.abs(qd[::stride])[:, ID_ORDER], "current": current[:, ID_ORDER]}
+                "speed": np.abs(qd[::stride])[:, ID_ORDER], "current": current[:, ID_ORDER],
+                "max_speed": np.abs(qd).max(axis=0)[ID_ORDER] if qd.size else np.zeros(6)}
 
     def _attach(self, state: np.ndarray) -> None:
         """Set the grasp weld's relative pose to the current gripper-cube pose, so switching it on moves nothing."""

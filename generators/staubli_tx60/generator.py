@@ -7,8 +7,9 @@ import functools
 import numpy as np
 
 from dtsim.physics.mjcf import compiled_xml
+from dtsim.stability import bound_check, unstable_termination
 from dtsim.system import Channel, ClassInfo, Run, Slot
-from generators.staubli_tx60.config import JOINTS, N_JOINTS, Config
+from generators.staubli_tx60.config import JOINTS, N_JOINTS, RATED_SPEED_RAD_S, Config
 from generators.staubli_tx60.faults import class_map, draw_fault, stages, step_labels
 from generators.staubli_tx60.simulator import EE, QD, SCENE, TAU, Q, Simulator
 from generators.staubli_tx60.trajectory import draw_trajectory
@@ -27,6 +28,25 @@ def _channels() -> list[Channel]:
         + [Channel(f"qd_{i}", "rad/s", f"joint {i} velocity (measured, with sensor noise)",
                    f"jointvel sensor qd_{i}", "qd") for i in range(1, 7)]
     )
+
+
+#: A joint moving faster than this many times its rated speed is not physics (no drive turns it that fast; the PD
+#: loop's overshoot stays far below: in the paper dataset the largest recorded |qd| is 0.49 of the rated speed).
+SPEED_FACTOR = 1.5
+
+
+def stability_checks(warnings: dict[str, int], sensors: np.ndarray) -> list[str]:
+    """Why a run's physics cannot be trusted (empty when it can): MuJoCo's warnings, joint speeds beyond the drives.
+
+    Args:
+        warnings: MuJoCo's warning counters of the run (``Simulator.last_warnings``).
+        sensors: (n_physics_steps, 21) true sensor rows of the run (``QD`` = joint velocities, rad/s).
+    """
+    checks = [f"MuJoCo warning {name} x{n}" for name, n in warnings.items()]
+    for j, rated in enumerate(RATED_SPEED_RAD_S):
+        limit = SPEED_FACTOR * rated
+        checks += bound_check(f"qd_{j + 1}", sensors[:, QD][:, j], -limit, limit, "rad/s")
+    return checks
 
 
 class Generator:
@@ -104,5 +124,9 @@ class Generator:
         channels = np.concatenate([q, ee, q_ref[::stride], rec[:, TAU], qd], axis=1)
         time = np.arange(n_steps) * self.dt
         labels = step_labels(cfg, self.classes, info, fault, n_steps)
-        return Run(run_index=run_index, time=time, channels=channels, step_class=labels, class_id=info.class_id,
-                   fault=fault, params=params, replay={f"q_{i}": joint for i, joint in enumerate(JOINTS, 1)})
+        run = Run(run_index=run_index, time=time, channels=channels, step_class=labels, class_id=info.class_id,
+                  fault=fault, params=params, replay={f"q_{i}": joint for i, joint in enumerate(JOINTS, 1)})
+        checks = stability_checks(self.sim.last_warnings, sensors)
+        if checks:  # the arrays stay as simulated; the run is marked (the engine refuses it without --allow-unstable)
+            run.termination = unstable_termination(checks)
+        return run

@@ -16,6 +16,7 @@ import numpy as np
 
 from dtsim.physics.joint_lock import STATE_SPEC, lock_now, rollout_with_events
 from dtsim.physics.mjcf import model_path
+from dtsim.stability import warning_counts
 from generators.staubli_tx60.config import JOINTS, Config
 
 SCENE = model_path("staubli_tx60", "scene.xml")
@@ -54,6 +55,8 @@ class Simulator:
         self.ff_model.dof_frictionloss[:] = 0.0
         self.ff_data = mujoco.MjData(self.ff_model)
         self._plan: tuple | None = None
+        #: MuJoCo's warning counters of the last ``simulate`` (settling and rollouts), by name; {} when clean.
+        self.last_warnings: dict[str, int] = {}
 
     def feed_forward(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The controller's model along the reference, evaluated every ``MODEL_PERIOD_STEPS`` and interpolated.
@@ -136,11 +139,12 @@ class Simulator:
         d.qpos[self.qadr] = q_ref[0]
         d.ctrl[self.servos] = control[0, self.servos]
         mujoco.mj_step(m, d, nstep=int(round(cfg.settle_s / cfg.physics_dt_s)))  # settle under the payload
+        self.last_warnings = warning_counts(d)
         d.time = 0.0
         state = np.empty(mujoco.mj_stateSize(m, STATE_SPEC))
         mujoco.mj_getState(m, d, state, STATE_SPEC)
         actions = [(e["step"], self._action(e)) for e in events]
-        return rollout_with_events(m, d, state, control, actions)
+        return rollout_with_events(m, d, state, control, actions, warnings=self.last_warnings)
 
     def _action(self, event: dict):
         """The model change of one physics event, as ``rollout_with_events`` calls it."""
