@@ -62,6 +62,37 @@ def test_locked_rotor_current_reaches_u_over_r():
     assert cycle.termination == {"status": "truncated", "reason": "stall"}
 
 
+def test_supply_line_bounds_the_switch_on_current_by_u_over_r_total():
+    mo = QUIET.motor
+    mach = _machine(drive_gain=0.0)  # motor torque kept off the rod: no motion, no back EMF, just R_total and L_total
+    r, u = mach.params[ph.P["resistance_ohm"]], mach.params[ph.P["supply_v"]]
+    inductance = mach.params[ph.P["inductance_h"]]
+    assert r == pytest.approx(mach.info["ra_ohm"] + mo.rf_ohm + mo.line_ohm) and mo.line_ohm > 0
+    assert inductance == pytest.approx(mo.la_h + mo.line_h)
+    cycle = simulator.simulate(QUIET, [mach])[0]
+    t = cycle.time[1:6]  # hand calculation: I(t) = U / R (1 - exp(-t R / L)), tau = L / R ~ 1 ms
+    np.testing.assert_allclose(cycle.current[1:6], u / r * (1 - np.exp(-t * r / inductance)), rtol=1e-3)
+    free = simulator.simulate(QUIET, [_machine()])[0]  # a free start never exceeds the blocked rotor's U / R
+    assert 0.5 * u / r < free.current.max() <= u / r
+    no_line = dataclasses.replace(QUIET, motor=dataclasses.replace(mo, line_ohm=0.0, line_h=0.0))
+    assert simulator.simulate(no_line, [_machine(no_line)])[0].current.max() > 2 * free.current.max()
+
+
+def test_implausible_physics_is_marked_unstable_and_its_arrays_kept():
+    # Past the config's range check (the native parameter set directly): RK4 at 0.1 ms cannot follow L = 1 uH.
+    bad, good = _machine(inductance_h=1e-6), _machine(run_index=1)
+    together = simulator.simulate(QUIET, [bad, good])
+    assert all(c.termination["reason"] == "unstable" for c in together)  # MuJoCo's warning is the model's
+    assert any("MuJoCo warning" in m for m in together[1].termination["checks"])
+    assert simulator.simulate(QUIET, [good])[0].termination == {"status": "completed"}
+    native = simulator.simulate_native(QUIET, [bad])[0]  # no MuJoCo: the bounds catch it
+    assert native.termination["reason"] == "unstable" and any("current_a" in m for m in native.termination["checks"])
+    stroke = good.params[ph.P["stroke_m"]]
+    fine = simulator.simulate(QUIET, [good])[0]
+    assert simulator.plausibility_checks(good, fine.position, fine.speed, fine.current) == []
+    assert simulator.plausibility_checks(good, fine.position + 0.5 * stroke, fine.speed, fine.current) != []
+
+
 def test_running_speed_reaches_the_back_emf_balance():
     constant = 10.0  # N*m everywhere along a long stroke
     mach = _machine(stroke_m=1.0, **{f"anchor_t_{i}": constant for i in range(ph.N_ANCHORS)},

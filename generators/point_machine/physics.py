@@ -59,6 +59,7 @@ PARAMS = (
     "speed_smoothing",  # m/s, regularises sgn(v) of the dissipative loads
     "has_vibration", "has_contact",  # 1 when the vibration / contact-resistance table is not all zeros
     "latch_open",  # 1: once open, the detection contact keeps the motor circuit open (0: the model before issue 18)
+    "frozen",  # 1: the machine's recording has ended; the callback skips it (its state is never read again)
 )
 P = {name: i for i, name in enumerate(PARAMS)}
 N_PARAMS = len(PARAMS)
@@ -72,6 +73,7 @@ _INV_RHO = P["inv_rho"]
 _HAS_CONTACT = P["has_contact"]
 _HAS_VIBRATION = P["has_vibration"]
 _KE = P["ke"]
+_FROZEN = P["frozen"]
 _LATCH_OPEN = P["latch_open"]
 _KT = P["kt"]
 _MOTOR_PER_ROD = P["motor_per_rod"]
@@ -233,8 +235,14 @@ def _machines_passive(ud, t, x, v, current, qfp, ctrl):
 
     The force is the passive force plus K_t phi(I) n eta / rho times I, added in that order (the sum the model's
     former user-gain actuator produced in ``qfrc_smooth``: MuJoCo's own passive, bias and applied forces are 0).
+    A machine whose recording has ended (``frozen``, set by the simulator) is skipped: the machines are
+    independent, so the others step exactly as before, and a shard's cost follows its records' durations rather
+    than n times its longest one.
     """
     for k in range(x.size):
+        if ud[HEADER + k * N_PARAMS + _FROZEN] > 0.5:  # recorded to its end: no need to compute it further
+            ctrl[k] = 0.0
+            continue
         force, rate, gain = terms_at(ud, HEADER + k * N_PARAMS, ud, k, t, x[k], v[k], current[k])
         qfp[k] += force + gain * current[k]
         ctrl[k] = rate

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import median_filter
 
 from dtsim.shards import iter_dataset, read_header, shard_paths
 from generators.point_machine.config import CLASS_NAMES
@@ -35,7 +36,7 @@ def _stats(values: list[float]) -> str:
     return f"{np.median(a):.0f} ({np.percentile(a, 10):.0f}-{np.percentile(a, 90):.0f})"
 
 
-_COLUMNS = ("peak", "max", "steady", "lock", "duration", "hf")
+_COLUMNS = ("peak", "max", "steady", "lock", "duration", "hf", "switch_on", "switch_on_ratio")
 _BOUNDARY_NAMES = ("start", "I-II", "II-III", "III-IV", "end")
 
 
@@ -56,6 +57,9 @@ def _collect(folder: Path) -> dict:
         current = rec.channels[:, 2]
         ripple = current - smooth(current, 1e-3, 0.02)
         r["hf"].append(float(1.4826 * np.median(np.abs(ripple - np.median(ripple)))))  # robust to outliers
+        switch_on = float(np.max(median_filter(power[:300], size=5, mode="nearest")))  # first 0.3 s, no outliers
+        r["switch_on"].append(switch_on)
+        r["switch_on_ratio"].append(switch_on / f["P_peak"])
         truth = np.asarray(rec.extras["phase_times_true"])
         errors.append(np.abs(rec.extras["phases"] * 1e-3 - truth))
         types.setdefault((rec.params["machine_type"], k), []).append(f["T_total"])
@@ -100,22 +104,28 @@ def curve_report(folder: Path, out: Path) -> dict:
     """Table, figure and phase errors of a curve dataset; returns the numbers (also written as JSON)."""
     got = _collect(folder)
     rows, err = got["rows"], got["errors"]
-    table = ["| class | records | Phase II peak, W | max after inrush, W | steady (Phase III), W | Phase IV, W "
-             "| duration, s | current ripple (MAD), A | paper |", "|---|---|---|---|---|---|---|---|---|"]
+    table = ["| class | records | Phase II peak, W | max after 0.3 s, W | steady (Phase III), W | Phase IV, W "
+             "| duration, s | current ripple (MAD), A | switch-on max, W | switch-on / Phase II peak | paper |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     numbers = {}
     for k in range(5):
         r = rows[k]
         name = CLASS_NAMES[k]
         table.append(f"| {name} | {len(r['peak'])} | {_stats(r['peak'])} | {_stats(r['max'])} | {_stats(r['steady'])} "
                      f"| {_stats(r['lock'])} | {np.median(r['duration']):.2f} | {np.median(r['hf']):.3f} "
-                     f"| {PAPER[name]} |")
+                     f"| {_stats(r['switch_on'])} | {np.median(r['switch_on_ratio']):.2f} | {PAPER[name]} |")
         numbers[name] = {key: float(np.median(v)) for key, v in r.items()}
     err_line = ", ".join(f"{n} {np.nanmedian(err[:, i]):.3f} s (p90 {np.nanpercentile(err[:, i], 90):.2f})"
                          for i, n in enumerate(_BOUNDARY_NAMES))
     durations = {f"{t} {CLASS_NAMES[k]}": float(np.median(v)) for (t, k), v in sorted(got["types"].items())}
     _curves_figure(got["examples"], out / f"{folder.name}_curves.png")
-    text = (f"## {folder.name}\n\nSwitch-on inrush excluded from the peaks (it lasts ~30 ms, up to several kW). "
-            f"Values: median (10th-90th percentile).\n\n" + "\n".join(table) +
+    ratio = numbers["C1_normal"]["hf"] and numbers["C4_electrical"]["hf"] / numbers["C1_normal"]["hf"]
+    steady = numbers["C1_normal"]["steady"] and numbers["C2_friction"]["steady"] / numbers["C1_normal"]["steady"]
+    text = (f"## {folder.name}\n\nThe Phase II peak is the feature P_peak (the switch-on transient of the first "
+            f"~30 ms is outside Phase II); 'max after 0.3 s' is the largest 30 ms-smoothed power after it; "
+            f"'switch-on max' the largest 5-sample median of the first 0.3 s. Values: median (10th-90th "
+            f"percentile). C2 steady / C1 steady {steady:.3f}; C4 ripple / C1 ripple {ratio:.2f}.\n\n"
+            + "\n".join(table) +
             f"\n\nStalled records: {got['stalls']}.\n\nPhase detection against the simulated truth (median absolute "
             f"error): {err_line}.\n\nMedian duration by machine type: "
             + ", ".join(f"{k} {v:.2f} s" for k, v in durations.items()) + "\n")

@@ -27,6 +27,8 @@ from generators.point_machine.machine import Machine
 MJCF = model_path("point_machine", "point_machine.xml")
 #: m, spacing of the machines along y in a many-machine model (for viewing only: the machines never touch).
 _SPACING_M = 0.05
+#: Distance in the userdata from a machine's ``power_off`` to its ``frozen`` flag.
+FROZEN_OFFSET = ph.P["frozen"] - ph.P["power_off"]
 #: Plausibility bounds of a recorded cycle (issue 17; a run outside them is marked unstable, arrays untouched).
 #: m: the end stops hold the rod within ~0.01 mm of [0, stroke] (5e9 N/m against < 30 kN); 1 mm is far outside.
 STROKE_MARGIN_M = 1e-3
@@ -161,7 +163,10 @@ def _record_and_control(rec, j, t, x, v, act, stroke, opened_at, still_since, st
         if not stalled[k] and t - still_since[k] >= stall_timeout_s:
             stalled[k] = True
             userdata[off_index[k]] = 1.0
-        done = done and t >= opened_at[k] + tail_s
+        if t >= opened_at[k] + tail_s:
+            userdata[off_index[k] + FROZEN_OFFSET] = 1.0  # its last sample is recorded: the callback skips it now
+        else:
+            done = False
     return done
 
 
