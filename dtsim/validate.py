@@ -147,19 +147,12 @@ def validate_dataset(dataset_dir: Path, notes: list[str] | None = None) -> list[
     seen: list[int] = []
     unstable, first = 0, None
     for entry in manifest["shards"]:
-        path = dataset_dir / entry["file"]
-        if not path.is_file():
-            problems.append(f"{entry['file']}: missing")
+        try:
+            facts = _check_entry(dataset_dir, manifest, entry, problems)
+        except OSError as exc:  # vanished or unreadable while being read (e.g. a writer replacing it)
+            problems.append(f"{entry['file']}: cannot read ({type(exc).__name__}: {exc})")
             continue
-        if sha256_file(path) != entry["sha256"]:
-            problems.append(f"{entry['file']}: sha256 does not match the manifest (corrupted or changed)")
-            continue
-        shard_problems = validate_shard(path)
-        problems += shard_problems
-        if not shard_problems:
-            with h5py.File(path, "r") as f:
-                facts = mf.shard_facts(f)
-            problems += mf.entry_problems(manifest, entry, facts)
+        if facts is not None:
             seen += facts["run_indices"]
             unstable += facts["n_unstable"]
             first = first or facts["first_unstable"]
@@ -171,6 +164,26 @@ def validate_dataset(dataset_dir: Path, notes: list[str] | None = None) -> list[
     if not problems:
         _check_run_indices(manifest, seen, problems)
     return problems
+
+
+def _check_entry(dataset_dir: Path, manifest: dict[str, Any], entry: dict[str, Any],
+                 problems: list[str]) -> dict[str, Any] | None:
+    """One listed shard: present, its sha256, valid, agreeing with the manifest; its facts when it is valid."""
+    path = dataset_dir / entry["file"]
+    if not path.is_file():
+        problems.append(f"{entry['file']}: missing")
+        return None
+    if sha256_file(path) != entry["sha256"]:
+        problems.append(f"{entry['file']}: sha256 does not match the manifest (corrupted or changed)")
+        return None
+    shard_problems = validate_shard(path)
+    problems += shard_problems
+    if shard_problems:
+        return None
+    with h5py.File(path, "r") as f:
+        facts = mf.shard_facts(f)
+    problems += mf.entry_problems(manifest, entry, facts)
+    return facts
 
 
 def _check_run_indices(manifest: dict[str, Any], seen: list[int], problems: list[str]) -> None:
