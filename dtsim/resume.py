@@ -142,10 +142,17 @@ def remove_dataset_files(out_dir: Path) -> None:
 
 
 def keeps_on_failure(exc: BaseException) -> bool:
-    """Whether a failed generation keeps its finished shards for ``--resume`` (machine errors, interrupts)."""
-    from joblib.externals.loky.process_executor import TerminatedWorkerError
+    """Whether a failed generation keeps its finished shards for ``--resume``.
 
-    return isinstance(exc, (MachineError, OSError, KeyboardInterrupt, TerminatedWorkerError))
+    Yes after errors of the machine or of the infrastructure (a full disk, a lost permission, an interrupt, a
+    killed worker, a lost Dask worker or scheduler), whose cause a rerun with ``--resume`` survives; no after bad
+    input, unstable runs or a failing generator, which a fresh generation cleans up.
+    """
+    if isinstance(exc, (MachineError, OSError, KeyboardInterrupt, SystemExit)):
+        return True
+    modules = {k.__module__.split(".")[0] for k in type(exc).__mro__}
+    return bool(modules & {"distributed", "tornado"}) or type(exc).__name__ in ("TerminatedWorkerError",
+                                                                              "KilledWorker")
 
 
 def cleanup_fresh(out_dir: Path, created: list[Path]) -> None:
