@@ -97,7 +97,7 @@ def clean_error(rc: int, err: str, expected: int) -> tuple[bool, str]:
     if "Traceback" in err or not lines:
         return False, f"traceback or no message: {err.strip()[-200:]}"
     body = [ln for ln in lines if not ln.startswith("usage:") and not ln.startswith("  ")]
-    if len(body) != 1 or "error" not in body[0].lower():
+    if len(body) != 1 or not ("error" in body[0].lower() or body[0].startswith("invalid:")):
         return False, f"{len(lines)} lines: {err.strip()[-200:]}"
     return True, body[0]
 
