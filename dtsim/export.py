@@ -30,6 +30,7 @@ import numpy as np
 import pyarrow as pa
 
 from dtsim.errors import UsageError
+from dtsim.preflight import check_output
 from dtsim.system import SPLITS
 
 FORMATS = ("parquet", "csv")
@@ -168,6 +169,10 @@ def _check_out(out: Path, overwrite: bool) -> Path:
         base = base.parent
     if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
         raise UsageError(f"--out {out} is not writable ({base} is not a writable folder)")
+    try:
+        check_output(base)  # a real probe: root passes os.access on /proc and read-only file systems
+    except UsageError as exc:
+        raise UsageError(f"--out: {exc}") from None
     return base
 
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from dtsim.errors import UsageError
+from dtsim.preflight import check_output
 
 WIDTH_IN = 11.0
 PANEL_IN = 2.0
@@ -173,6 +174,10 @@ def _check_out(out: Path) -> None:
     parent = out.parent.absolute()
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"--out {out} is not writable ({parent} is not a writable folder)")
+    try:
+        check_output(parent)  # a real probe: root passes os.access on /proc and read-only file systems
+    except UsageError as exc:
+        raise UsageError(f"--out: {exc}") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 
 from dtsim.errors import UsageError, ValidationError
 from dtsim.frames import Look, Replayer, mark, mujoco_with_gl, timeline
+from dtsim.preflight import check_output
 from dtsim.system import NO_MODEL
 
 SUFFIXES = (".mp4", ".gif")
@@ -145,6 +146,10 @@ def render_run(dataset: Path, run_index: int, out: Path, look: Look | None = Non
         raise UsageError(f"--out {out}: the suffix must be one of {', '.join(SUFFIXES)}")
     if stride < 1 or (fps is not None and not 0 < fps <= 240):
         raise UsageError("--stride must be at least 1 and --fps in (0, 240]")
+    try:
+        check_output(out.parent)  # before anything is rendered (its folder may be made; not on /proc and the like)
+    except UsageError as exc:
+        raise UsageError(f"--out: {exc}") from None
     mujoco_with_gl()  # before a system's generator (--compare-nominal) imports mujoco without a backend
     header, replay, views = _views(dataset, run_index, compare_nominal)
     replayer = Replayer(header["mjcf_xml"], list(replay.values()), look)
@@ -240,6 +245,9 @@ def run(args: argparse.Namespace) -> int:
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # the machine refused the video mid-way (disk full, permission): its partial is removed
+        print(f"error: cannot write {args.out}: {' '.join(str(exc).split())[:200]}", file=sys.stderr)
+        return 1
     print(f"{done['out']}: {done['frames']} frames of {done['width']}x{done['height']} at {done['fps']:g} frames/s, "
           f"rendered in {done['seconds']:.1f} s ({done['frames'] / done['seconds']:.1f} frames/s)")
     return 0
