@@ -425,7 +425,7 @@ def unstable(fz: Fuzz) -> None:
         if rc == 0:
             folder = next(out.iterdir())
             vrc, vout, verr = fz.run(["-m", "dtsim", "validate", str(folder)])
-            ok = vrc == 1 or "unstable" in vout
+            ok = vrc == 1 or "unstable runs" in vout  # refused by validate, or kept on purpose and counted
             fz.record("unstable", name, ok, f"generated rc=0, validate rc={vrc}: {(vout + verr).strip()[-200:]}")
         else:
             ok = clean_error(rc, err, rc)[0] and not left
