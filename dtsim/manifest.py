@@ -23,6 +23,7 @@ MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "dtsim.manifest"
 MANIFEST_SCHEMA_VERSION = 1
 _SHA256 = re.compile(r"[0-9a-f]{64}")
+_PLAIN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,127}")  # as dtsim.preflight.check_dataset_name
 
 
 def shard_file(shard_index: int) -> str:
@@ -65,9 +66,26 @@ def _typed(body: dict, spec: dict, where: str) -> list[str]:
     return problems
 
 
+#: Every key a manifest may have (``runs``, ``allow_unstable`` optional), of a shard entry (``n_unstable``
+#: optional), of its label counts, and of ``versions`` (dtsim.versions.collect): anything else is damage.
+TOP_KEYS = frozenset({"schema", "schema_version", *_TOP, "versions", "runs", "allow_unstable"})
+ENTRY_KEYS = frozenset({*_ENTRY, "n_unstable"})
+LABEL_KEYS = frozenset({"runs", "steps"})
+VERSION_KEYS = frozenset({"dtsim", "git_commit", "git_dirty", "mujoco", "numpy", "h5py", "python"})
+
+
+def _unknown(body: dict, allowed: frozenset, where: str) -> list[str]:
+    extra = sorted(set(body) - allowed)
+    return [f"{where}: unknown key {extra[0][:40]!r}"] if extra else []
+
+
 def schema_problems(manifest: dict[str, Any]) -> list[str]:
-    """The manifest's own schema: keys, types, shard entries and their sums (empty when it holds)."""
-    problems = []
+    """The manifest's own schema: keys (no unknown ones), types, shard entries and their sums (empty when it holds).
+
+    ``dataset`` must be a plain folder name but need not be the folder's (a dataset may be copied under another
+    name); ``versions`` may hold only the keys :func:`dtsim.versions.collect` writes, its values are not checked.
+    """
+    problems = _unknown(manifest, TOP_KEYS, "manifest")
     if manifest.get("schema") != MANIFEST_SCHEMA:
         problems.append(f"manifest: schema is {str(manifest.get('schema'))[:40]!r}, not {MANIFEST_SCHEMA!r}")
     if manifest.get("schema_version") != MANIFEST_SCHEMA_VERSION:
@@ -77,12 +95,23 @@ def schema_problems(manifest: dict[str, Any]) -> list[str]:
         return problems
     if manifest["root_seed"] < 0:
         problems.append(f"manifest: root_seed {manifest['root_seed']} is negative")
+    if not _PLAIN.fullmatch(manifest["dataset"]):
+        problems.append(f"manifest: dataset {manifest['dataset'][:40]!r} is not a plain folder name")
+    versions = manifest.get("versions", {})
+    problems += (_unknown(versions, VERSION_KEYS, "manifest: versions") if isinstance(versions, dict)
+                 else ["manifest: versions is not an object"])
+    if "allow_unstable" in manifest and not isinstance(manifest["allow_unstable"], bool):
+        problems.append("manifest: allow_unstable is not true or false")
     for k, entry in enumerate(manifest["shards"]):
         if not isinstance(entry, dict):
             problems.append(f"manifest: shards[{k}] is not an object")
             continue
         where = f"manifest: shards[{k}]"
-        entry_problems = _typed(entry, _ENTRY, where)
+        entry_problems = _unknown(entry, ENTRY_KEYS, where) + _typed(entry, _ENTRY, where)
+        if not entry_problems:
+            entry_problems += _unknown(entry["label_counts"], LABEL_KEYS, f"{where}.label_counts")
+            if not _is_int(entry.get("n_unstable", 0)):
+                entry_problems.append(f"{where}: n_unstable is not an integer")
         problems += entry_problems
         if entry_problems:
             continue

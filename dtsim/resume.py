@@ -124,7 +124,12 @@ def existing_entries(out_dir: Path, base: dict[str, Any], resume: bool, overwrit
     for entry in old["shards"]:
         path = out_dir / entry["file"]
         if path.is_file() and sha256_file(path) == entry["sha256"]:
-            kept[int(entry["shard_index"])] = entry
+            with h5py.File(path, "r") as f:
+                facts = mf.shard_facts(f)
+            if mf.entry_problems(old, entry, facts):  # the file is intact but its entry was damaged: rebuild it
+                entry = _entry_from_file(path, base)
+            if entry is not None:
+                kept[int(entry["shard_index"])] = entry
     return kept
 
 
