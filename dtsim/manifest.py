@@ -126,9 +126,11 @@ def schema_problems(manifest: dict[str, Any]) -> list[str]:
     indices = [e["shard_index"] for e in manifest["shards"]]
     if len(set(indices)) != len(indices):
         problems.append("manifest: a shard is listed twice")
-    if manifest["n_shards"] != len(manifest["shards"]):
-        problems.append(f"manifest: n_shards {manifest['n_shards']} but {len(manifest['shards'])} shards listed")
-    if manifest["n_runs"] != sum(e["n_runs"] for e in manifest["shards"]):
+    # n_shards and n_runs are what the generation plans: all listed once it is complete, at most that before
+    listed, runs_listed = len(manifest["shards"]), sum(e["n_runs"] for e in manifest["shards"])
+    if listed > manifest["n_shards"] or (manifest["complete"] and listed != manifest["n_shards"]):
+        problems.append(f"manifest: n_shards {manifest['n_shards']} but {listed} shards listed")
+    if runs_listed > manifest["n_runs"] or (manifest["complete"] and runs_listed != manifest["n_runs"]):
         problems.append(f"manifest: n_runs {manifest['n_runs']} is not the sum of its shards' runs")
     runs = manifest.get("runs")
     if runs is not None and not (isinstance(runs, list) and len(runs) == 2 and all(_is_int(v) for v in runs)):

@@ -137,12 +137,13 @@ def validate_dataset(dataset_dir: Path, notes: list[str] | None = None) -> list[
         manifest = load_manifest(dataset_dir)
     except ValidationError as exc:
         return [str(exc)]
-    problems = mf.schema_problems(manifest)
-    if problems:
-        return problems
+    problems = []
     pid = holder(dataset_dir)
     if pid is not None and pid != os.getpid():  # this process's own lock: the generation validating its dataset
         problems.append(f"dataset: in use by pid {pid} (being written)")
+    schema = mf.schema_problems(manifest)
+    if schema:
+        return problems + schema
     _check(manifest["complete"] is True, problems, "manifest: generation did not complete")
     seen: list[int] = []
     unstable, first = 0, None

@@ -20,6 +20,7 @@ from dtsim import dataset as ds
 from dtsim.dataset import generate
 from dtsim.errors import UnstableError, UsageError
 from dtsim.lock import LOCK_NAME, DatasetLock
+from dtsim.manifest import schema_problems
 from dtsim.registry import load_system, preset
 from dtsim.shards import iter_dataset, validate_dataset
 from generators import REGISTRY
@@ -255,7 +256,8 @@ def test_full_disk_is_one_line_removes_partials_and_resumes(tmp_path, monkeypatc
     folder = out / "staubli_tx60"
     names = sorted(p.name for p in folder.iterdir())
     assert "shard_00002.h5" not in names and not [n for n in names if n.endswith(".partial") or n == LOCK_NAME]
-    assert json.loads((folder / "manifest.json").read_text())["complete"] is False
+    incomplete = json.loads((folder / "manifest.json").read_text())
+    assert incomplete["complete"] is False and schema_problems(incomplete) == []  # a resume trusts its entries
     monkeypatch.setattr(shards, "_write_file", real_write)
     assert generators_main([*argv, "--resume"]) == 0 and validate_dataset(folder) == []
     clean = generate(REGISTRY, "staubli_tx60", TX60, tmp_path / "clean", root_seed=5, workers=1, progress=False)
