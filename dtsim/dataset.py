@@ -8,6 +8,11 @@ up to date after every shard (so ``--resume`` knows what is finished) and valida
 Locally the workers are joblib (loky) processes; with ``scheduler="tcp://HOST:PORT"`` the same tasks run on a Dask
 cluster through joblib's dask backend (:mod:`dtsim.cluster`), one shard per Dask task, the workers writing into
 the output folder on shared storage. The output does not depend on where or in which order the shards were made.
+
+Before anything is created every input is checked (:mod:`dtsim.preflight`); the dataset folder is then made and
+locked (:mod:`dtsim.lock`: one writer per folder), its state decided under the lock (:mod:`dtsim.resume`), and runs
+whose physics broke down are counted and refused unless allowed (:mod:`dtsim.stability`). docs/shards.md has the
+rules.
 """
 
 from __future__ import annotations
