@@ -75,16 +75,17 @@ def clean_error(rc: int, err: str, expected: int) -> tuple[bool, str]:
 
 
 def fixtures(fz: Fuzz) -> dict[str, Path]:
-    """Tiny TX60 and armpi_real datasets, a recording folder, a file, an empty folder, a list manifest."""
+    """Tiny TX60, armpi_real and point machine datasets, a recording, a file, an empty folder, a list manifest."""
     root = fz.work / "fixtures"
     out = {}
-    for system, preset in (("staubli_tx60", "tiny"), ("armpi_real", "tiny")):
+    for system, preset in (("staubli_tx60", "tiny"), ("armpi_real", "tiny"), ("point_machine", "tiny")):
         rc, _, err = fz.run([*GEN, system, "--preset", preset, "--out", str(root), "--seed", "1", "--no-progress",
                              "--workers", "1"], timeout=600)
         if rc != 0:
             raise SystemExit(f"fixture {system} failed: {err[-500:]}")
     out["tx60"] = root / "staubli_tx60"
     out["armpi_real"] = root / "armpi_real_tiny"
+    out["pm"] = root / "point_machine"
     src = fz.repo / "generators/armpi_fpv/recordings" / REC
     good = fz.work / "sources" / "good"
     shutil.copytree(src, good)

@@ -142,9 +142,9 @@ def bad_inputs(fz: Fuzz, fx: dict[str, Path]) -> None:
                                              str(outs / "q1")], 2, outs / "q1"))
     cases.append(("pm_data_missing", [*pm, "classification", "--data", str(fz.work / "nope"), "--out",
                                       str(outs / "q2")], 2, outs / "q2"))
-    cases.append(("pm_degradation_tx60", [*pm, "degradation", "--data", str(fx["tx60"]), "--data-degradation",
+    cases.append(("pm_degradation_tx60", [*pm, "degradation", "--data", str(fx["pm"]), "--data-degradation",
                                           str(fx["tx60"]), "--out", str(outs / "q3")], 2, outs / "q3"))
-    cases.append(("pm_out_file", [*pm, "classification", "--data", str(fx["tx60"]), "--out", str(fx["file"])], 2,
+    cases.append(("pm_out_file", [*pm, "classification", "--data", str(fx["pm"]), "--out", str(fx["file"])], 2,
                   outs))
     for name, args, expected, _target in cases:
         cwd = fz.fresh_cwd()
