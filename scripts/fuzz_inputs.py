@@ -64,7 +64,7 @@ def bad_inputs(fz: Fuzz, fx: dict[str, Path]) -> None:
         gen(f"{s}_name_dotdot", system, "--set", "dataset_name=../../escape")
         gen(f"{s}_name_empty", system, "--set", "dataset_name=")
         gen(f"{s}_out_proc", system, out=Path("/proc/x"))
-    for name, value in (("slash", "a/b"), ("dot", "."), ("dotdot", ".."), ("abs", "/tmp/abs_x"),
+    for name, value in (("slash", "a/b"), ("dot", "."), ("dotdot", ".."), ("abs", str(fz.work / "abs_x")),
                         ("hidden", ".hidden"), ("newline", "a\nb")):
         gen(f"tx60_name_{name}", "staubli_tx60", "--set", f"dataset_name={value}")
     gen("tx60_seed_2**63", "staubli_tx60", "--seed", str(2**63))
@@ -148,7 +148,7 @@ def bad_inputs(fz: Fuzz, fx: dict[str, Path]) -> None:
                   outs))
     for name, args, expected, _target in cases:
         cwd = fz.fresh_cwd()
-        watch = [outs, fx["file"].parent / "a_file.txt", cwd, fz.work / "fixtures", Path("/tmp/abs_x")]
+        watch = [outs, fx["file"].parent / "a_file.txt", cwd, fz.work / "fixtures", fz.work / "abs_x"]
         before = snapshot(*watch)
         rc, out, err = fz.run(args, cwd=cwd, timeout=300 if "training" in args[1] else None)
         ok, detail = clean_error(rc, err, expected)
