@@ -73,6 +73,7 @@ def _broken_source(tmp_path: Path, kind: str) -> Path:
     (["--set", "dataset_name=../../x"], "dataset_name"),
     (["--set", "dataset_name="], "dataset_name"),
     (["--set", "motor.la_h=1e-6"], "la_h"),  # unstable at the integration step: refused by the config
+    (["--set", "motor.la_h=1e-4"], "la_h"),
     (["--set", "physics_dt_s=0.002", "--set", "record_rate_hz=500"], "physics_dt_s"),
 ])
 def test_bad_generate_input_is_one_line_and_writes_nothing(tmp_path, capsys, argv, needle):
