@@ -38,7 +38,10 @@ def bad_sources(fz: Fuzz, good: Path) -> list[tuple[str, Path]]:
 
 
 def bad_inputs(fz: Fuzz, fx: dict[str, Path]) -> None:
-    """Bad input to every CLI: the expected exit code, one line, nothing left."""
+    """Bad input to every CLI: the expected exit code, one line, nothing left.
+
+    Long on purpose: its body is the table of the 139 cases, one line each, read top to bottom like a list.
+    """
     outs = fz.work / "outs"
     cases: list[tuple[str, list[str], int, Path]] = []
 

@@ -41,7 +41,10 @@ from fuzz_inputs import bad_inputs
 
 
 def tamper(fz: Fuzz, fx: dict[str, Path], n_flips: int, seed: int) -> None:
-    """Manifest edits, bit flips, truncations and stray files: caught by validate; --resume on damaged manifests."""
+    """Manifest edits, bit flips, truncations and stray files: caught by validate; --resume on damaged manifests.
+
+    Long on purpose: its body is the list of tampering cases (one ``check`` per case), read like a table.
+    """
     rng = np.random.default_rng(seed)
     base = fx["tx60"]
     original = (base / "manifest.json").read_text()
