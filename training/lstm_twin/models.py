@@ -101,3 +101,26 @@ def load_checkpoint(path: Path) -> tuple[LSTMTwin, Standardiser, dict]:
     model.eval()
     return model, Standardiser(np.asarray(ck["scaler_mean"]), np.asarray(ck["scaler_scale"]),
                                list(ck["scaler_fitted_on"])), ck
+
+
+def load_sim_twin(out: Path, inputs: list[str], dataset: str) -> tuple[nn.Module, Standardiser, dict, Path]:
+    """The sim experiment's twin, to be evaluated (or fine-tuned) on another dataset.
+
+    Args:
+        out: the study's ``--out`` (the twin is ``<out>/sim/checkpoint.pt``; the caller checks it exists).
+        inputs: the other dataset's input channels, which must be the twin's.
+        dataset: that dataset's path, for the error message.
+
+    Returns:
+        (model, its standardiser, the checkpoint dict, the checkpoint's path).
+
+    Raises:
+        ValueError: the checkpoint has no threshold yet, or was trained on other inputs.
+    """
+    path = Path(out) / "sim" / "checkpoint.pt"
+    model, scaler, ck = load_checkpoint(path)
+    if ck["threshold"] is None:
+        raise ValueError(f"{path} has no threshold yet (run --experiment sim --from-checkpoint)")
+    if ck["inputs"] != inputs:
+        raise ValueError(f"{path} was trained on inputs {ck['inputs']}, {dataset} has {inputs}")
+    return model, scaler, ck, path

@@ -21,7 +21,7 @@ from training.lstm_twin import report
 from training.lstm_twin.config import LINEAR_RPU_REFERENCE, Config
 from training.lstm_twin.data import RunSeries, Standardiser, WindowSet, load_runs, target_column
 from training.lstm_twin.evaluate import detect, floor_threshold, per_run_stats, score, threshold_of
-from training.lstm_twin.models import load_checkpoint, run_meta, save_checkpoint
+from training.lstm_twin.models import load_checkpoint, load_sim_twin, run_meta, save_checkpoint
 from training.lstm_twin.train import train_twin
 
 
@@ -163,13 +163,8 @@ def sim_trained(cfg: Config, data: RealData) -> tuple[list[dict], list[dict] | N
         skipped = f"{sim_ck} not found: run --experiment sim first"
         print(f"note: setting (ii) skipped, {skipped}", file=sys.stderr)
         return [], None, skipped
-    model, scaler, ck = load_checkpoint(sim_ck)
+    model, scaler, ck, _ = load_sim_twin(Path(cfg.out), data.header["inputs"], cfg.real)
     model = model.to(pieces.resolve_device(cfg.device))
-    if ck["threshold"] is None:
-        raise ValueError(f"{sim_ck} has no threshold yet (run --experiment sim --from-checkpoint)")
-    if ck["inputs"] != data.header["inputs"]:
-        raise ValueError(f"the sim model's inputs {ck['inputs']} differ from the real dataset's "
-                         f"{data.header['inputs']}")
     dt, first, name = data.header["dt"], cfg.span - 1, "(ii) trained on simulated data"
     extra = {"sim_checkpoint": str(sim_ck), "sim_quick": ck["quick"]}
     sim_results = detect(model, data.faulty, scaler, data.column, ck["threshold"]["used"], cfg)
@@ -201,7 +196,7 @@ def run_real(cfg: Config, progress: bool = True) -> dict:
     sim_settings, sim_results, skipped = sim_trained(cfg, data)
     settings = [first_setting, *sim_settings]
     if cfg.finetune and not skipped:
-        sim_model, sim_scaler, _ = load_checkpoint(Path(cfg.out) / "sim" / "checkpoint.pt")
+        sim_model, sim_scaler, _, _ = load_sim_twin(Path(cfg.out), data.header["inputs"], cfg.real)
         settings.append(real_trained(cfg, data, out, progress, (sim_model.state_dict(), sim_scaler))[0])
     metrics = {
         **run_meta(cfg), "experiment": "real", "inputs": data.header["inputs"], "target": cfg.target,

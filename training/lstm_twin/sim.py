@@ -22,7 +22,7 @@ from training.lstm_twin import report, rpu
 from training.lstm_twin.config import PAPER_RPU, Config
 from training.lstm_twin.data import RunSeries, Standardiser, WindowSet, load_runs, n_windows, target_column
 from training.lstm_twin.evaluate import detect, floor_threshold, regression_metrics, residuals, score
-from training.lstm_twin.models import LSTMTwin, load_checkpoint, run_meta, save_checkpoint
+from training.lstm_twin.models import LSTMTwin, load_checkpoint, load_sim_twin, run_meta, save_checkpoint
 from training.lstm_twin.train import train_twin
 
 
@@ -155,17 +155,13 @@ def run_sim_stall(cfg: Config, progress: bool = True) -> dict:
     """
     del progress
     started = time.perf_counter()
-    sim_ck = Path(cfg.out) / "sim" / "checkpoint.pt"
-    if not sim_ck.exists():
-        raise ValueError(f"sim_stall scores the sim twin: no {sim_ck} (run --experiment sim first)")
-    model, scaler, ck = load_checkpoint(sim_ck)
-    if ck["threshold"] is None:
-        raise ValueError(f"{sim_ck} has no threshold yet (run --experiment sim --from-checkpoint)")
+    if not (Path(cfg.out) / "sim" / "checkpoint.pt").exists():
+        raise ValueError(f"sim_stall scores the sim twin: no {Path(cfg.out) / 'sim' / 'checkpoint.pt'} "
+                         "(run --experiment sim first)")
+    sets, header, column = _split_sets(cfg, cfg.stall)
+    model, scaler, ck, sim_ck = load_sim_twin(Path(cfg.out), header["inputs"], cfg.stall)
     device = pieces.resolve_device(cfg.device)
     model = model.to(device)
-    sets, header, column = _split_sets(cfg, cfg.stall)
-    if ck["inputs"] != header["inputs"]:
-        raise ValueError(f"{sim_ck} was trained on inputs {ck['inputs']}, {cfg.stall} has {header['inputs']}")
     out = Path(cfg.out) / "sim_stall"
     out.mkdir(parents=True, exist_ok=True)
     threshold = ck["threshold"]
