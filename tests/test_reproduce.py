@@ -52,7 +52,9 @@ def test_failed_piece_is_reported_and_quick_labels_every_table(tmp_path):
     headers = [lines[i - 1] for i in range(1, len(lines)) if set(lines[i]) <= set("|-") and lines[i].startswith("|-")]
     assert headers and all(h.startswith("| QUICK") for h in headers)
     rows = json.loads((root / "summary.json").read_text())
-    assert all(r["settings"] == "not run" and r["ours"] is None for r in rows)
+    assert all(r["ours"] is None for r in rows)
+    assert {r["model"] for r in rows if r["settings"] != "not run"} == {"lr_rpu_baseline"}  # a published figure
+    assert all(r["settings"] == "reference" for r in rows if r["model"] == "lr_rpu_baseline")
     assert {r["study"] for r in rows} == {"tx60", "armpi_twin", "point_machine"}
     gru = {r["metric"]: r["paper"] for r in rows if r["study"] == "tx60" and r["experiment"] == "window_split"
            and r["model"] == "gru"}

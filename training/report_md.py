@@ -193,8 +193,9 @@ def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece]) -> Pa
               f"{platform.processor() or platform.machine()} ({os.cpu_count()} CPUs, {platform.system()}); git "
               f"commit `{git['git_commit']}`. `settings`: `paper` (the paper's epochs, patience, batch size and "
               "learning rate), `reduced`, `stale` (a finished piece whose dataset or configuration changed since: "
-              "its numbers are of the old data until `make reproduce` runs it again), or `not run` (no finished "
-              "piece yet). Every headline number, one row "
+              "its numbers are of the old data until `make reproduce` runs it again), `not run` (no finished "
+              "piece yet) or `reference` (a published baseline we do not train; paper column only). Every "
+              "headline number, one row "
               "each, is in [summary.json](summary.json).", ""]
     not_run = sum(r["settings"] == "not run" for r in rows)
     lines += [f"## {label}Headline", "", headline(rows, q), "",

@@ -44,9 +44,13 @@ def _json(path: Path) -> Any:
 def row(study: str, experiment: str, model: str, metric: str, ours: float | None = None,
         ours_std: float | None = None, paper: Any = None, settings: str = "not run", device: str | None = None,
         wall_s: float | None = None) -> dict[str, Any]:
-    """One summary row (the keys in the documented order)."""
+    """One summary row (the keys in the documented order).
+
+    ``settings="reference"`` marks a published figure that no piece of ours trains (it stays so without ``ours``).
+    """
+    kept = ours is not None or settings == "reference"
     return {"study": study, "experiment": experiment, "model": model, "metric": metric, "ours": ours,
-            "ours_std": ours_std, "paper": paper, "settings": settings if ours is not None else "not run",
+            "ours_std": ours_std, "paper": paper, "settings": settings if kept else "not run",
             "device": device if ours is not None else None, "wall_s": wall_s if ours is not None else None}
 
 
@@ -155,7 +159,8 @@ def armpi_rows(folder: Path) -> list[dict[str, Any]]:
     for experiment in ARMPI_EXPERIMENTS:
         m = _json(folder / ARMPI_FOLDERS.get(experiment, experiment) / "metrics.json")
         rows += _armpi_real(m) if experiment == "real_motor6" else _armpi_sim(m, experiment)
-    rows.append(row("armpi_twin", "real_motor6", "lr_rpu_baseline", "f1", paper=LINEAR_RPU_REFERENCE["f1_mean"]))
+    rows.append(row("armpi_twin", "real_motor6", "lr_rpu_baseline", "f1", paper=LINEAR_RPU_REFERENCE["f1_mean"],
+                    settings="reference"))
     return rows
 
 
