@@ -245,6 +245,7 @@ def test_all_runs_end_to_end_on_tiny_datasets(tiny, tmp_path):
     assert cls["feature_names"] == list(FEATURE_NAMES)
     assert [s["epochs_run"] for s in cls["models"]["cnn"]["seeds"]] == [2, 2]
     assert set(metrics["reduced"]["fractions"]) == {"1.0", "0.5"}
+    assert not (out / "reduced.in_progress.json").exists()  # a partial Table 8 never carries the piece key
     assert metrics["cross"]["n_records"] == load_manifest(tiny["b"])["n_runs"]
     emi = metrics["ablation"]["variants"]["emi"]
     assert emi["dataset"]["runs"] == metrics["ablation"]["runs"] and emi["switched_off"] == ["emi"]
@@ -271,3 +272,31 @@ def test_device_cuda_without_cuda_exits_2(capsys, monkeypatch):
     assert main(["classification", "--device", "cuda"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --device cuda: no CUDA device")
+
+
+def test_an_interrupted_reduced_data_run_leaves_no_finished_piece(tmp_path, monkeypatch):
+    """Table 8 writes each finished fraction for a look, but only the last write carries the piece key."""
+    config = Config(out=str(tmp_path), fractions=(1.0, 0.5, 0.25))
+    calls, killed = [], [True]
+
+    def train(cfg, curves, fraction):
+        calls.append(fraction)
+        if fraction == 0.25 and killed[0]:
+            raise RuntimeError("killed")  # during the second fraction
+        return {"fraction": fraction}
+
+    monkeypatch.setattr(experiments, "load_curves", lambda *a: None)
+    monkeypatch.setattr(experiments, "read_json", lambda cfg, name: {"models": {}})
+    monkeypatch.setattr(experiments, "stamp", lambda cfg, e: {"piece": {"key": e}})
+    monkeypatch.setattr(experiments, "train_classifiers", train)
+    with pytest.raises(RuntimeError, match="killed"):
+        experiments.run_reduced(config)
+    assert calls == [0.5, 0.25] and not (config.out_dir / "reduced.json").exists()
+    progress = json.loads((config.out_dir / "reduced.in_progress.json").read_text())
+    assert progress["piece"] is None and set(progress["fractions"]) == {"1.0", "0.5"}
+    killed[0] = False  # the resumed run finishes
+    experiments.run_reduced(config)
+    done = json.loads((config.out_dir / "reduced.json").read_text())
+    assert pieces.is_current(config.out_dir / "reduced.json", {"key": "reduced"}) and set(done["fractions"]) == {
+        "1.0", "0.5", "0.25"}
+    assert not (config.out_dir / "reduced.in_progress.json").exists()

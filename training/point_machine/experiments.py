@@ -157,10 +157,12 @@ def run_reduced(cfg: Config) -> dict[str, Any]:
     curves = load_curves(Path(cfg.data), cfg.cache_dir, cfg.n_samples)
     full = read_json(cfg, "classification")
     result: dict[str, Any] = {"config": asdict(cfg), **stamp(cfg, "reduced"), "fractions": {"1.0": full}}
+    progress = cfg.out_dir / "reduced.in_progress.json"  # each finished fraction, for a look while it runs
     for fraction in sorted((f for f in cfg.fractions if f < 1.0), reverse=True):
         result["fractions"][str(fraction)] = train_classifiers(cfg, curves, fraction)
-        write_json(cfg.out_dir / "reduced.json", result)
-    write_json(cfg.out_dir / "reduced.json", result)
+        write_json(progress, {**result, "piece": None})  # without the key: not a finished piece
+    write_json(cfg.out_dir / "reduced.json", result)  # the piece, only once every fraction is done
+    progress.unlink(missing_ok=True)
     return result
 
 
