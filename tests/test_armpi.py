@@ -503,3 +503,28 @@ def test_an_unknown_fixed_heat_term_is_refused():
 
     with pytest.raises(ValueError, match="fixed_terms"):
         dataclasses.replace(arm.Electrical(), fixed_terms=("windings",))
+
+
+def test_information_check_inputs_are_causal_exponential_means():
+    """The learners' inputs at t use the recording up to t only, and the filter is the stated recursion."""
+    from generators.armpi_fpv import information_check as ic
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(400, 3))
+    got = ic.causal_means(x, (1.0, 20.0))
+    for j, tau in enumerate((1.0, 20.0)):
+        a, s, ref = ic.DT_S / tau, x[0].copy(), []
+        for row in x:
+            s = s + a * (row - s)
+            ref.append(s.copy())
+        np.testing.assert_allclose(got[:, 3 * j:3 * j + 3], np.array(ref), rtol=1e-12, atol=1e-12)
+    feats = {t: rng.random((300, 6)) for t in ic.TERMS}
+    run = {"feats": feats, "first": rng.random(6) * 10 + 30}
+    later = {"feats": {t: v.copy() for t, v in feats.items()}, "first": run["first"]}
+    for v in later["feats"].values():
+        v[200:] = rng.random((100, 6))  # only the future changes
+    for servo in (2, None):
+        a, b = ic.inputs(run, servo), ic.inputs(later, servo)
+        np.testing.assert_array_equal(a[:200], b[:200])
+        assert not np.array_equal(a[200:], b[200:])
+    assert ic.inputs(run, None).shape[1] == len(ic.TERMS) * 6 * len(ic.TAUS_S) + 1 + 7
