@@ -300,3 +300,30 @@ def test_an_interrupted_reduced_data_run_leaves_no_finished_piece(tmp_path, monk
     assert pieces.is_current(config.out_dir / "reduced.json", {"key": "reduced"}) and set(done["fractions"]) == {
         "1.0", "0.5", "0.25"}
     assert not (config.out_dir / "reduced.in_progress.json").exists()
+
+
+def test_a_resumed_experiments_wall_time_counts_its_earlier_sittings(tmp_path, monkeypatch):
+    """An interrupted sitting leaves its elapsed time; --resume with the same key adds it, a changed key does not."""
+    from training.point_machine import __main__ as cli
+
+    monkeypatch.setattr(Config, "piece_key", lambda self, e: {"experiment": e, "data": self.data})
+    config = Config(out=str(tmp_path), resume=True)
+
+    def killed(cfg):
+        raise RuntimeError("killed")
+
+    monkeypatch.setitem(cli.RUNNERS, "cross", killed)
+    with pytest.raises(RuntimeError):
+        cli.run(config, ["cross"])
+    progress = tmp_path / "wall_times.in_progress.json"
+    earlier = json.loads(progress.read_text())["cross"]
+    assert earlier["key"] == {"experiment": "cross", "data": config.data}
+    earlier["seconds"] = 600.0  # as if the killed sitting had run 10 min
+    progress.write_text(json.dumps({"cross": earlier}))
+    monkeypatch.setitem(cli.RUNNERS, "cross", lambda cfg: None)
+    cli.run(config, ["cross"])
+    assert 600.0 <= json.loads((tmp_path / "wall_times.json").read_text())["cross"] < 610.0
+    assert not progress.exists()
+    progress.write_text(json.dumps({"cross": {**earlier, "key": {"experiment": "cross", "data": "other"}}}))
+    cli.run(config, ["cross"])  # another dataset: the earlier sitting's time is not this piece's
+    assert json.loads((tmp_path / "wall_times.json").read_text())["cross"] < 10.0

@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -66,6 +67,8 @@ INT_OPTIONS = ("max_epochs", "patience", "deg_max_epochs", "deg_patience", "thre
 def run(cfg: Config, experiments: list[str]) -> None:
     """Run the named experiments in order, recording each one's wall time in ``<out>/wall_times.json``.
 
+    The wall time of an experiment finished by ``--resume`` includes its earlier sittings (:class:`SittingClock`).
+
     With ``ablation`` among them, the ablation sets are checked first, so a missing set stops the study before
     any training (ValueError naming the generators' command).
     """
@@ -78,11 +81,12 @@ def run(cfg: Config, experiments: list[str]) -> None:
             if cfg.resume and name != "report" and is_current(cfg.out_dir / f"{name}.json", cfg.piece_key(name)):
                 log(f"{name}: up to date ({cfg.out_dir / f'{name}.json'})")
                 continue
-            t0 = time.perf_counter()
-            RUNNERS[name](cfg)
-            log(f"{name} done in {time.perf_counter() - t0:.0f} s")
+            with SittingClock(cfg, name) as clock:
+                RUNNERS[name](cfg)
+            log(f"{name} done in {clock.seconds():.0f} s" + (f" ({clock.offset:.0f} s of them in earlier sittings)"
+                                                            if clock.offset else ""))
             timings = _wall_times(cfg)
-            timings[name] = time.perf_counter() - t0
+            timings[name] = clock.seconds()
             write_json(cfg.out_dir / "wall_times.json", timings)
     if len(experiments) > 1:
         timings = _wall_times(cfg)
@@ -90,6 +94,62 @@ def run(cfg: Config, experiments: list[str]) -> None:
         write_json(cfg.out_dir / "wall_times.json", timings)
         if "report" in experiments:
             write_report(cfg)
+
+
+class SittingClock:
+    """An experiment's wall time over every sitting: an interrupted run's time counts when ``--resume`` finishes it.
+
+    While the experiment runs, its elapsed time (plus what earlier sittings of the same piece key had run) is
+    written every ``period_s`` to ``<out>/wall_times.in_progress.json``; a resumed sitting starts from that figure
+    when the key matches (a changed dataset or config starts from 0). Finished, the entry is removed. A kill loses
+    at most ``period_s``.
+    """
+
+    def __init__(self, cfg: Config, name: str, period_s: float = 30.0) -> None:
+        self.path, self.name, self.period_s = cfg.out_dir / "wall_times.in_progress.json", name, period_s
+        self.key = cfg.piece_key(name) if name != "report" else None
+        entry = (_read(self.path) or {}).get(name, {})
+        self.offset = float(entry.get("seconds", 0.0)) if cfg.resume and entry.get("key") == self.key else 0.0
+        self._stop = threading.Event()
+
+    def seconds(self) -> float:
+        """Wall time so far, earlier sittings included."""
+        return self.offset + time.perf_counter() - self._t0
+
+    def _write(self) -> None:
+        entries = _read(self.path) or {}
+        entries[self.name] = {"key": self.key, "seconds": self.seconds()}
+        write_json(self.path, entries)
+
+    def _tick(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._write()
+
+    def __enter__(self) -> SittingClock:
+        self._t0 = time.perf_counter()
+        self._thread = threading.Thread(target=self._tick, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        self._stop.set()
+        self._thread.join()
+        if kind is None:  # finished: its time goes to wall_times.json
+            entries = _read(self.path) or {}
+            entries.pop(self.name, None)
+            if entries:
+                write_json(self.path, entries)
+            else:
+                self.path.unlink(missing_ok=True)
+        else:  # interrupted: keep what ran for the next sitting
+            self._write()
+
+
+def _read(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
 
 
 def _wall_times(cfg: Config) -> dict[str, float]:
