@@ -104,9 +104,7 @@ def calibrate(root: Path, out_dir: Path, params_path: Path | None = PARAMS_FILE,
     data = load_runs(root, runs)
     if len(data) < folds:
         raise UsageError(f"need at least {folds} normal runs of {MIN_RUN_S:g} s under {root}, found {len(data)}")
-    offsets = fitting.bus_offsets(data)
-    for r in data:
-        fitting.add_features(r, offsets)
+    offsets = fitting.featurise(data)
     scores = {}
     for structure in candidates:
         scores[structure.name] = fitting.crossval(structure, data, folds, max_iter)

@@ -55,6 +55,14 @@ def bus_offsets(runs: list[dict]) -> np.ndarray:
     return np.percentile(drops, BUS_OFFSET_PERCENTILE, axis=0)
 
 
+def featurise(runs: list[dict]) -> np.ndarray:
+    """:func:`add_features` to every run, at the no-load offsets of all of them (:func:`bus_offsets`); returns those."""
+    offsets = bus_offsets(runs)
+    for r in runs:
+        add_features(r, offsets)
+    return offsets
+
+
 def add_features(run: dict, offsets: np.ndarray) -> None:
     """Add ``feats`` (0.1 s), ``feats1`` (1 s means), ``temp1`` (1 s mean readings) to ``run``, in place."""
     run["feats"] = servo_model.features(run["position"], smooth_voltage(run["voltage"]), run["tau"], run["speed"],

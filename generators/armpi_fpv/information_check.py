@@ -110,9 +110,7 @@ def check(root: Path = DEFAULT_SOURCE, folds: int = FOLDS, learners: tuple[str, 
                                                                                           "ridge_all")) -> dict:
     """Every learner's CV table beside the shipped model's, the constant and the run-mean oracle."""
     runs = load_runs(root)
-    offsets = fitting.bus_offsets(runs)
-    for r in runs:
-        fitting.add_features(r, offsets)
+    fitting.featurise(runs)
     out: dict = {"runs": len(runs), "folds": folds, "learners": {}}
     for name in learners:
         kind, scope = name.split("_")
@@ -121,8 +119,8 @@ def check(root: Path = DEFAULT_SOURCE, folds: int = FOLDS, learners: tuple[str, 
         print(f"{name}: {table.mean():.3f} degC", file=sys.stderr, flush=True)
         out["learners"][name] = {"per_servo_c": table.mean(axis=0).round(3).tolist(),
                                  "mean_c": round(float(table.mean()), 3)}
-    const = np.array([np.sqrt(((r["temperature"] - r["first"]) ** 2).mean(axis=0)) for r in runs])
-    level = np.array([r["temperature"].std(axis=0) for r in runs])
+    const = np.array([fitting.rmse(r["first"], r) for r in runs])
+    level = np.array([fitting.rmse(r["temperature"].mean(axis=0), r) for r in runs])
     for name, table in (("constant", const), ("run_mean", level)):
         out["learners"][name] = {"per_servo_c": table.mean(axis=0).round(3).tolist(),
                                  "mean_c": round(float(table.mean()), 3)}

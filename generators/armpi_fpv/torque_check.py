@@ -223,9 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-cv", action="store_true", help="skip the cross-validation (3-6 min)")
     args = parser.parse_args(argv)
     runs = load_runs(args.source)
-    offsets = fitting.bus_offsets(runs)
-    for r in runs:
-        fitting.add_features(r, offsets)
+    fitting.featurise(runs)
     report = {"grasp_pose": {str(s): [round(v, 3) for v in grasp_pose(s)]
                              for s in itertools.product((1.0, -1.0), repeat=3)},
               "shipped_signs_5_4_3": [kinematics.SIGN[k] for k in (5, 4, 3)]}

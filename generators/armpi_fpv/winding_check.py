@@ -54,9 +54,7 @@ def paired(scores: dict, reference: str, name: str) -> dict:
 def check(root: Path = DEFAULT_SOURCE, variants: tuple = VARIANTS, folds: int = FOLDS, max_iter: int = 60) -> dict:
     """CV of every variant on the real normal runs, with fits on all runs and paired differences."""
     runs = load_runs(root)
-    offsets = fitting.bus_offsets(runs)
-    for r in runs:
-        fitting.add_features(r, offsets)
+    fitting.featurise(runs)
     scores, report = {}, {}
     for label, structure in variants:
         scores[label] = fitting.crossval(structure, runs, folds, max_iter)

@@ -153,8 +153,7 @@ def _read(path: Path) -> dict | None:
 
 
 def _wall_times(cfg: Config) -> dict[str, float]:
-    path = cfg.out_dir / "wall_times.json"
-    return json.loads(path.read_text()) if path.exists() else {}
+    return _read(cfg.out_dir / "wall_times.json") or {}
 
 
 def _parser() -> argparse.ArgumentParser:
