@@ -428,7 +428,11 @@ def integrate_cycles(ud, mass, dt, stride, n_max, stall_timeout_s, tail_s):
         ud: userdata of the machines (``pack_userdata``): their parameters (``power_off`` is set here on a stall) and
             tables.
         mass: (n_machines,) rod mass plus armature, kg.
-        dt, stride, n_max, stall_timeout_s, tail_s: as ``integrate_cycle``.
+        dt: physics step, s.
+        stride: physics steps per recorded sample.
+        n_max: most samples to record.
+        stall_timeout_s: a machine's circuit is cut after this long without motion.
+        tail_s: a machine's recording goes on this long after its circuit opens.
 
     Returns:
         (rec, n_samples, opened_at_s, stalled): rec (n_machines, n_max, 3) rows [x, v, I] every stride * dt (machine k's
