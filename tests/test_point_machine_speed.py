@@ -51,35 +51,6 @@ def test_compiled_post_processing_equals_the_per_curve_definitions_bit_for_bit(a
         np.testing.assert_array_equal(feats[k], f)  # NaN where the definition gives NaN, bit for bit elsewhere
 
 
-def test_lockstep_rk4_of_many_cycles_equals_the_one_cycle_loop_bit_for_bit():
-    # Every class (obstructions, contact noise, brush arcing), unequal lengths, a stall (a wall at 2 cm), an unlatched
-    # contact and a power cut mid-way (the stall time-out): integrate_cycles steps them all together, stage by stage,
-    # and each machine's rows, sample count, opening time and stall flag are those of integrate_cycle on its own.
-    cfg = dataclasses.replace(deg.PAPER, physics_dt_s=1.0 / 3000.0)
-    gen = CurveGenerator(config.PAPER)
-    machines = [gen.draw(i, run_rng(3, i))[0] for i in (0, 1, 5, 2, 3, 7, 11)]  # C1, C2, C3, C4, C5, C2, C1
-    machines[5].params[ph.P["wall_x_m"]] = 0.02
-    machines[6].params[ph.P["latch_open"]] = 0.0
-    ud = ph.pack_userdata(np.stack([m.params for m in machines]), np.stack([m.tables for m in machines]), 1e-3)
-    mass = np.array([m.mass_kg + m.armature_kg for m in machines])
-    rec, n, opened_at, stalled = ph.integrate_cycles(ud, mass, cfg.physics_dt_s, cfg.stride, cfg.n_table,
-                                                     cfg.stall_timeout_s, cfg.tail_s)
-    assert len(set(n.tolist())) > 3 and stalled.tolist().count(True) == 1
-    for k, mach in enumerate(machines):
-        one = ph.pack_userdata(mach.params[None], mach.tables[None], 1e-3)
-        want, n_k, opened_k, stalled_k = ph.integrate_cycle(mach.params.copy(), one, 0, mass[k], cfg.physics_dt_s,
-                                                            cfg.stride, cfg.n_table, cfg.stall_timeout_s, cfg.tail_s)
-        assert (n[k], opened_at[k], stalled[k]) == (n_k, opened_k, stalled_k)
-        np.testing.assert_array_equal(rec[k, :n[k]], want[:n_k])
-    # simulate_native takes this path for rk4: its cycles are those of the one-cycle loop.
-    for k, cycle in enumerate(simulator.simulate_native(cfg, machines[:3])):
-        one = ph.pack_userdata(machines[k].params[None], machines[k].tables[None], 1e-3)
-        want, n_k, _, _ = ph.integrate_cycle(machines[k].params.copy(), one, 0, mass[k], cfg.physics_dt_s,
-                                             cfg.stride, cfg.n_table, cfg.stall_timeout_s, cfg.tail_s)
-        np.testing.assert_array_equal(cycle.current, want[:cycle.current.size, 2])
-        np.testing.assert_array_equal(cycle.position, want[:cycle.position.size, 0])
-
-
 def test_integrator_default_is_the_papers_rk4_and_rk4_is_the_plain_kernel():
     # The data card: the sequences' default is RK4 at 1/3 ms (the convergence study's bound is not met by etd4 on
     # the stored features); etd4 at 1 ms is the preset paper_etd4; the curves are MuJoCo's RK4 at 0.1 ms.

@@ -127,7 +127,7 @@ def pack_userdata(params: np.ndarray, tables: np.ndarray, table_dt: float) -> np
 # ----------------------------------------------------------------------------------- equations (njit, shared)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def load_torque_at(p, po, x):
     """Load torque of the switching mechanism at rod position x, N*m at the output shaft (>= 0).
 
@@ -162,7 +162,7 @@ def load_torque(p, x):
     return load_torque_at(p, 0, x)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def terms_at(p, po, ud, machine, t, x, v, current):
     """Rod force (N, all but the motor's), dI/dt (A/s) and actuator gain (N/A) of one machine, in one pass.
 
@@ -211,7 +211,7 @@ def terms_at(p, po, ud, machine, t, x, v, current):
     return force, rate, gain
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def machine_terms(p, ud, machine, t, x, v, current):
     """``terms_at`` of a machine's own (N_PARAMS,) parameter vector."""
     return terms_at(p, 0, ud, machine, t, x, v, current)
@@ -303,14 +303,14 @@ def install() -> None:
 # ----------------------------------------------------------------------------------- reference integration
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rates(p, ud, machine, mass, t, x, v, i):
     """(dx/dt m/s, dv/dt m/s^2, dI/dt A/s) of one machine of total moving mass ``mass`` kg."""
     force, rate, gain = machine_terms(p, ud, machine, t, x, v, i)
     return v, (force + gain * i) / mass, rate
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rk4_step(p, ud, machine, mass, t, x, v, i, dt):
     """One classical RK4 step of (x, v, I) with the callbacks' equations; MuJoCo's RK4 takes the same stages."""
     k1x, k1v, k1i = rates(p, ud, machine, mass, t, x, v, i)
@@ -410,84 +410,4 @@ def integrate_cycle(p, ud, machine, mass, dt, stride, n_max, stall_timeout_s, ta
         for _ in range(stride):
             x, v, i = rk4_step(p, ud, machine, mass, t, x, v, i, dt)
             t += dt
-    return rec, n, opened_at, stalled
-
-
-@njit(cache=True)
-def integrate_cycles(ud, mass, dt, stride, n_max, stall_timeout_s, tail_s):
-    """``integrate_cycle`` of every machine in ``ud`` at once: the same RK4 and circuit, stage by stage in lockstep.
-
-    One RK4 step of one machine is a chain of four right-hand sides, each waiting for the one before, so the plain
-    loop runs at the latency of that chain. Here every active machine takes its first stage, then every machine its
-    second, and so on: consecutive right-hand sides are independent and the core overlaps them (measured: 1.5x per
-    cycle). Each machine's arithmetic is ``rk4_step``'s, expression for expression, and its time runs as in
-    ``integrate_cycle``, so its rows equal that loop's bit for bit (``tests/test_point_machine_speed.py``). A machine
-    leaves the lockstep when its recording ends.
-
-    Args:
-        ud: userdata of the machines (``pack_userdata``): their parameters (``power_off`` is set here on a stall) and
-            tables.
-        mass: (n_machines,) rod mass plus armature, kg.
-        dt: physics step, s.
-        stride: physics steps per recorded sample.
-        n_max: most samples to record.
-        stall_timeout_s: a machine's circuit is cut after this long without motion.
-        tail_s: a machine's recording goes on this long after its circuit opens.
-
-    Returns:
-        (rec, n_samples, opened_at_s, stalled): rec (n_machines, n_max, 3) rows [x, v, I] every stride * dt (machine k's
-        first n_samples[k] rows are its recording), and (n_machines,) arrays of the others.
-    """
-    n_machines = mass.size
-    rec = np.zeros((n_machines, n_max, 3))
-    x, v, i, t = np.zeros(n_machines), np.zeros(n_machines), np.zeros(n_machines), np.zeros(n_machines)
-    k1x, k1v, k1i = np.empty(n_machines), np.empty(n_machines), np.empty(n_machines)
-    k2x, k2v, k2i = np.empty(n_machines), np.empty(n_machines), np.empty(n_machines)
-    k3x, k3v, k3i = np.empty(n_machines), np.empty(n_machines), np.empty(n_machines)
-    opened_at, still_since = np.full(n_machines, np.inf), np.full(n_machines, np.inf)
-    stalled = np.zeros(n_machines, dtype=np.bool_)
-    n = np.full(n_machines, n_max, dtype=np.int64)
-    active = np.arange(n_machines)  # the first n_active entries: machines still recording
-    n_active = n_machines
-    sample_dt = stride * dt
-    for j in range(n_max):
-        kept = 0
-        for a in range(n_active):
-            k = active[a]
-            rec[k, j, 0], rec[k, j, 1], rec[k, j, 2] = x[k], v[k], i[k]
-            po = HEADER + k * N_PARAMS
-            opened_at[k], still_since[k], stalled[k], done = circuit(
-                ud[po:po + N_PARAMS], j * sample_dt, x[k], v[k], opened_at[k], still_since[k], stalled[k],
-                stall_timeout_s, tail_s)
-            if done:
-                n[k] = j + 1
-            else:
-                active[kept] = k
-                kept += 1
-        n_active = kept
-        if n_active == 0:
-            break
-        for _ in range(stride):  # rk4_step's stages; the rates are those of ``rates``
-            for a in range(n_active):
-                k = active[a]
-                force, rate, gain = terms_at(ud, HEADER + k * N_PARAMS, ud, k, t[k], x[k], v[k], i[k])
-                k1x[k], k1v[k], k1i[k] = v[k], (force + gain * i[k]) / mass[k], rate
-            for a in range(n_active):
-                k = active[a]
-                xs, vs, cs = x[k] + 0.5 * dt * k1x[k], v[k] + 0.5 * dt * k1v[k], i[k] + 0.5 * dt * k1i[k]
-                force, rate, gain = terms_at(ud, HEADER + k * N_PARAMS, ud, k, t[k] + 0.5 * dt, xs, vs, cs)
-                k2x[k], k2v[k], k2i[k] = vs, (force + gain * cs) / mass[k], rate
-            for a in range(n_active):
-                k = active[a]
-                xs, vs, cs = x[k] + 0.5 * dt * k2x[k], v[k] + 0.5 * dt * k2v[k], i[k] + 0.5 * dt * k2i[k]
-                force, rate, gain = terms_at(ud, HEADER + k * N_PARAMS, ud, k, t[k] + 0.5 * dt, xs, vs, cs)
-                k3x[k], k3v[k], k3i[k] = vs, (force + gain * cs) / mass[k], rate
-            for a in range(n_active):
-                k = active[a]
-                xs, vs, cs = x[k] + dt * k3x[k], v[k] + dt * k3v[k], i[k] + dt * k3i[k]
-                force, rate, gain = terms_at(ud, HEADER + k * N_PARAMS, ud, k, t[k] + dt, xs, vs, cs)
-                x[k] = x[k] + dt / 6.0 * (k1x[k] + 2 * k2x[k] + 2 * k3x[k] + vs)
-                v[k] = v[k] + dt / 6.0 * (k1v[k] + 2 * k2v[k] + 2 * k3v[k] + (force + gain * cs) / mass[k])
-                i[k] = i[k] + dt / 6.0 * (k1i[k] + 2 * k2i[k] + 2 * k3i[k] + rate)
-                t[k] += dt
     return rec, n, opened_at, stalled

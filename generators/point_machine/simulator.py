@@ -204,21 +204,13 @@ def simulate(cfg: Plant, machines: list[Machine]) -> list[Cycle]:
 def simulate_native(cfg: Plant, machines: list[Machine]) -> list[Cycle]:
     """The same cycles as ``simulate``, by the numba kernel of the same equations (no MuJoCo).
 
-    ``cfg.integrator`` picks the kernel: ``rk4`` (``physics.integrate_cycles``: every machine at once, each as
-    ``physics.integrate_cycle`` would step it), ``etd2`` or ``etd4`` (``stiff.integrate_cycle_exponential``, one
-    machine at a time).
+    ``cfg.integrator`` picks the kernel: ``rk4`` (``physics.integrate_cycle``), ``etd2`` or ``etd4``
+    (``stiff.integrate_cycle_exponential``).
 
     The bulk path of the degradation sequences: one compiled loop per cycle costs less than a MuJoCo round trip
     per recording interval when each cycle runs on its own; tests check both paths agree to 1e-9.
     """
     table_dt = 1.0 / cfg.record_rate_hz
-    if cfg.integrator == "rk4" and machines:  # all cycles at once, each bit for bit as by integrate_cycle
-        ud = ph.pack_userdata(np.stack([m.params for m in machines]), np.stack([m.tables for m in machines]),
-                              table_dt)
-        mass = np.array([m.mass_kg + m.armature_kg for m in machines])
-        rec, n, opened_at, stalled = ph.integrate_cycles(ud, mass, cfg.physics_dt_s, cfg.stride, cfg.n_table,
-                                                         cfg.stall_timeout_s, cfg.tail_s)
-        return [_cycle(cfg, mach, rec[k, :n[k]], opened_at[k], bool(stalled[k])) for k, mach in enumerate(machines)]
     kernel = stiff.kernel(cfg.integrator)
     out = []
     for mach in machines:
