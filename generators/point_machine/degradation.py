@@ -8,10 +8,10 @@ first cycle whose indicator reaches the maintenance threshold (0.74, the paper's
 
 Each cycle is integrated by a numba kernel of the curve model's equations, not by MuJoCo: by default the paper's RK4
 at 1/3 ms (``integrator`` ``rk4``, ``physics.integrate_cycle``); the exponential ETDRK4 of ``stiff.py`` at 1 ms
-(``etd4``, preset ``paper_etd4``) is 1.8x faster per cycle but misses the < 0.1 % bound on the stored features at
-the p99 (``docs/point_machine_speed.md``), so it is an option, not the default. The cycles of a sequence run one
-after another, so there is no many-machine model to share (``model_xml`` says so in the stored model). The split
-is random: a sequence's class is known only after it is simulated.
+(``etd4``, preset ``paper_etd4``) is 1.4x faster per cycle end to end (3.3 against 4.6 ms) but misses the < 0.1 %
+bound on the stored features at the p99 (``docs/point_machine_speed.md``), so it is an option, not the default. The
+cycles of a sequence run one after another, so there is no many-machine model to share (``model_xml`` says so in
+the stored model). The split is random: a sequence's class is known only after it is simulated.
 
 Example:
     python -m generators generate point_machine_degradation --preset paper --out data/ --workers 2 --seed 0
@@ -117,7 +117,7 @@ class Config(Plant):
 #: current's rate reaches ~-5,100 1/s at speed with the supply line, RK4 is stable below 2.8 / 5,100 s).
 RK4_MAX_DT_S = 5e-4
 PAPER = Config()
-#: The sequences by ETDRK4 at 1 ms: 1.8x faster per cycle, within 0.1 % of RK4 at 0.1 ms before the ADC on the cycles,
+#: The sequences by ETDRK4 at 1 ms: 1.4x faster per cycle, within 0.1 % of RK4 at 0.1 ms before the ADC on the cycles,
 #: not in the stored features at the p99 (Slope_rise 0.17 %; ``docs/point_machine_speed.md``).
 PAPER_ETD4 = Config(dataset_name=f"{SYSTEM}_etd4", integrator="etd4", physics_dt_s=1e-3)
 #: 7 sequences: every split gets one (70/15/15), and the registry tests find runs 0-4.

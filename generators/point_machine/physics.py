@@ -125,6 +125,10 @@ def pack_userdata(params: np.ndarray, tables: np.ndarray, table_dt: float) -> np
 
 
 # ----------------------------------------------------------------------------------- equations (njit, shared)
+# The right-hand side is ``inline="always"`` (numba inlines it into its callers' IR): called, every RK4 stage of a
+# cycle kernel went through rates -> machine_terms -> terms_at as separate compiled functions, each taking its arrays
+# member by member; inlined, the one-cycle kernels run 2.4x (RK4) and 1.5x (ETDRK4) faster, with the same
+# arithmetic (issue 15, ``docs/point_machine_speed.md``).
 
 
 @njit(cache=True, inline="always")
