@@ -110,3 +110,18 @@ def test_latched_tail_current_decays_exactly_by_the_open_circuit_time_constant()
     ratio = math.exp(-1e-3 / params[ph.P["open_tau_s"]])
     np.testing.assert_allclose(tail[1:] / tail[:-1], ratio, rtol=1e-9)
     assert params[ph.P["power_off"]] == 1.0 and n > j + 4
+
+
+def test_quantisation_floor_moves_the_amplitude_features_and_never_the_durations():
+    # One ADC code in one sample, phases held: the durations (set by the phases alone) cannot move; the slope, the
+    # spread and the energy do, by little. Hand calculation: one LSB (40 A / 4,095 = 9.8 mA) at ~160 V is ~1.6 W in
+    # one sample; the 30 ms mean spreads it to ~0.05 W, the 100 ms mean turns that into a ramp of ~0.5 W/s for
+    # 30 ms (more where the 5-sample median passes the raised code to several outputs): far below 1 % of a
+    # Slope_rise of 300-1,700 W/s, but not 0.
+    from generators.point_machine import convergence
+
+    floor = convergence.quantisation_floor(convergence.draw_cycles(2, 0), every=40)
+    for name in ("T_total", "T_unlock", "T_run"):
+        assert floor[name]["max"] == 0.0
+    for name in ("Slope_rise", "P_std", "E_total"):
+        assert 0.0 < floor[name]["median"] < 1e-2

@@ -203,6 +203,43 @@ def markdown(tables: dict) -> str:
     return "\n".join(lines)
 
 
+def quantisation_floor(samples: list[tuple], every: int = 7) -> dict:
+    """How far one ADC code moves each stored quantity: the resolution the ``pipeline`` comparison works at.
+
+    Per sample: the reference cycle (RK4 at 0.1 ms) as a dataset stores it (measured, 12-bit ADC), its phases held;
+    the current of one recorded sample (every ``every``-th from the cycle's start to its end) raised by one code (one
+    LSB, ``FULL_SCALE_A`` / (2^bits - 1)); the largest relative change of each quantity over those samples. A
+    candidate whose change of the curve flips one code in the wrong sample changes a stored quantity by about this
+    much; the durations, which only the phases set, do not move.
+
+    Returns:
+        {quantity: {"median": ..., "p90": ..., "max": ...}} over the samples, relative (not %).
+    """
+    dt_ref = REFERENCE[1]
+    rows = []
+    for mach, sensors, cfg, p_ref in samples:
+        cycle = simulator.simulate_native(_plant(cfg, REFERENCE[0], dt_ref), [mach])[0]
+        dt = 1.0 / cfg.record_rate_hz
+        voltage, current = measure(sensors, cfg, cycle)
+        power = voltage * current
+        phases = detect_phases(power, dt)
+        base = np.append(features(power, dt, phases), 0.0)
+        base[-1] = base[0] / p_ref
+        lsb = FULL_SCALE_A / (2**cfg.artefacts.adc_bits - 1)
+        worst = np.zeros(len(QUANTITIES))
+        for j in range(int(phases[0]), int(phases[4]) + 1, every):
+            bumped = power.copy()
+            bumped[j] = voltage[j] * (current[j] + lsb)
+            f = features(bumped, dt, phases)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                change = np.abs(np.append(f, f[0] / p_ref) - base) / np.abs(base)
+            worst = np.maximum(worst, np.nan_to_num(change))
+        rows.append(worst)
+    rows = np.array(rows)
+    return {q: {"median": float(np.median(rows[:, k])), "p90": float(np.percentile(rows[:, k], 90)),
+                "max": float(rows[:, k].max())} for k, q in enumerate(QUANTITIES)}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line: draw, integrate, write ``summary.json`` and ``summary.md`` under ``--out``."""
     parser = argparse.ArgumentParser(prog="python -m generators.point_machine.convergence", description=__doc__,
@@ -211,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cycles", type=int, default=200, help="degradation cycles")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--floor", type=int, default=0,
+                        help="also measure the quantisation floor (quantisation_floor) on this many of the cycles")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     tables = {}
@@ -219,8 +258,16 @@ def main(argv: list[str] | None = None) -> int:
         if samples:
             study(samples[:1])  # compile / load every kernel before timing
             tables[set_name] = summary(study(samples))
-    (args.out / "summary.json").write_text(json.dumps(tables, indent=1))
+    floor = quantisation_floor(draw_cycles(args.floor, args.seed)) if args.floor else None
+    (args.out / "summary.json").write_text(json.dumps({**tables, **({"quantisation_floor": floor} if floor else {})},
+                                                      indent=1))
     text = markdown(tables)
+    if floor:
+        text += ("\n**Quantisation floor** (one current code changed by one LSB in one sample, phases held; largest "
+                 f"relative change over the samples of a cycle; median / p90 / max over {args.floor} cycles, %):\n\n"
+                 "| quantity | median | p90 | max |\n|---|---|---|---|\n"
+                 + "".join(f"| {q} | {100 * v['median']:.3g} | {100 * v['p90']:.3g} | {100 * v['max']:.3g} |\n"
+                           for q, v in floor.items()))
     (args.out / "summary.md").write_text(text)
     print(text)
     return 0
