@@ -125,10 +125,11 @@ def pack_userdata(params: np.ndarray, tables: np.ndarray, table_dt: float) -> np
 
 
 # ----------------------------------------------------------------------------------- equations (njit, shared)
-# The right-hand side is ``inline="always"`` (numba inlines it into its callers' IR): called, every RK4 stage of a
-# cycle kernel went through rates -> machine_terms -> terms_at as separate compiled functions, each taking its arrays
-# member by member; inlined, the one-cycle kernels run 2.4x (RK4) and 1.5x (ETDRK4) faster, with the same
-# arithmetic (issue 15, ``docs/point_machine_speed.md``).
+# The right-hand side (``load_torque_at``, ``terms_at``, ``machine_terms``, ``rates``) is ``inline="always"``: numba
+# puts its IR into each caller. Called, every RK4 stage of a cycle kernel went through rates -> machine_terms ->
+# terms_at as separate compiled functions, each taking its arrays member by member; inlined, the one-cycle kernels
+# run ~2.5x (RK4) and 1.5x (ETDRK4) faster with the same arithmetic. The steps themselves stay calls (inlining them
+# too bought nothing and cost 4-40 s of compilation). Issue 15, ``docs/point_machine_speed.md``.
 
 
 @njit(cache=True, inline="always")
@@ -314,7 +315,7 @@ def rates(p, ud, machine, mass, t, x, v, i):
     return v, (force + gain * i) / mass, rate
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def rk4_step(p, ud, machine, mass, t, x, v, i, dt):
     """One classical RK4 step of (x, v, I) with the callbacks' equations; MuJoCo's RK4 takes the same stages."""
     k1x, k1v, k1i = rates(p, ud, machine, mass, t, x, v, i)

@@ -61,13 +61,13 @@ SWITCH_ON_SUBSTEPS = 4
 TAIL_SUBSTEPS = 10
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def phi1(z):
     """(e^z - 1) / z, dimensionless, 1 at z = 0."""
     return math.expm1(z) / z if z != 0.0 else 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def phi2(z):
     """(e^z - 1 - z) / z^2, dimensionless; its Taylor series below |z| = 0.1, where the quotient cancels."""
     if abs(z) >= 0.1:
@@ -79,7 +79,7 @@ def phi2(z):
     return total
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _sech2(z):
     """1 / cosh(z)^2; 0 past |z| = 40, where it is below 1e-34 (a moving rod: no cosh in the step's Jacobian)."""
     if abs(z) > 40.0:
@@ -88,7 +88,7 @@ def _sech2(z):
     return 1.0 / (c * c)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def diagonal_jacobian(p, ud, machine, mass, t, x, v, current):
     """The diagonal of the Jacobian of ``physics.machine_terms``'s right-hand side: d(dv/dt)/dv and d(dI/dt)/dI.
 
@@ -137,7 +137,7 @@ def diagonal_jacobian(p, ud, machine, mass, t, x, v, current):
     return dforce / mass, -(resistance + p[_KE] * v * p[_MOTOR_PER_ROD] * dphi) / p[_INDUCTANCE_H]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def etd2_step(p, ud, machine, mass, t, x, v, i, dt):
     """One ETD2RK step of (x, v, I) over ``dt`` s with the diagonal linearisation (module docstring)."""
     f0x, f0v, f0i = ph.rates(p, ud, machine, mass, t, x, v, i)
@@ -156,7 +156,7 @@ _PHI3_TAYLOR = tuple(1.0 / math.factorial(j + 3) for j in range(18))
 _SMALL_Z = 1e-2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def phis(z):
     """(e^z, phi1(z), phi2(z), phi3(z)), phi_k(z) = sum_j z^j / (j + k)!; Taylor series (Horner) below |z| = 1.
 
@@ -182,7 +182,7 @@ def phis(z):
     return 1.0 + z * p1, p1, p2, p3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _etd4_weights(z):
     """Per-component ETDRK4 weights at z = h lambda (dimensionless).
 
@@ -194,7 +194,7 @@ def _etd4_weights(z):
     return e_half, p1_half, e, p1 - 3.0 * p2 + 4.0 * p3, 2.0 * (p2 - 2.0 * p3), 4.0 * p3 - p2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def etd4_step(p, ud, machine, mass, t, x, v, i, dt):
     """One ETDRK4 step (Cox and Matthews 2002) of (x, v, I) over ``dt`` s with the diagonal linearisation.
 
@@ -226,14 +226,14 @@ def etd4_step(p, ud, machine, mass, t, x, v, i, dt):
             ei * i + dt * (ui * n0i + abi * (nai + nbi) + ci * nci))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _step(order, p, ud, machine, mass, t, x, v, i, h):
     if order == 4:
         return etd4_step(p, ud, machine, mass, t, x, v, i, h)
     return etd2_step(p, ud, machine, mass, t, x, v, i, h)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _substeps(p, t, opened):
     """Into how many parts a step at time ``t`` is split.
 
@@ -269,14 +269,10 @@ def integrate_cycle_exponential(p, ud, machine, mass, dt, stride, n_max, stall_t
             break
         for _ in range(stride):
             substeps = _substeps(p, t, opened_at < np.inf)
-            if substeps > 1:
-                h = dt / substeps
-                for _ in range(substeps):
-                    x, v, i = _step(order, p, ud, machine, mass, t, x, v, i, h)
-                    t += h
-            else:
-                x, v, i = _step(order, p, ud, machine, mass, t, x, v, i, dt)
-                t += dt
+            h = dt / substeps  # dt itself when the step is not split (a division by 1 is exact)
+            for _ in range(substeps):
+                x, v, i = _step(order, p, ud, machine, mass, t, x, v, i, h)
+                t += h
     return rec, n, opened_at, stalled
 
 
