@@ -8,10 +8,10 @@ first cycle whose indicator reaches the maintenance threshold (0.74, the paper's
 
 Each cycle is integrated by a numba kernel of the curve model's equations, not by MuJoCo: by default the paper's RK4
 at 1/3 ms (``integrator`` ``rk4``, ``physics.integrate_cycle``); the exponential ETDRK4 of ``stiff.py`` at 1 ms
-(``etd4``, preset ``paper_etd4``) is 1.4x faster per cycle end to end (3.3 against 4.6 ms) but misses the < 0.1 %
-bound on the stored features at the p99 (``docs/point_machine_speed.md``), so it is an option, not the default. The
-cycles of a sequence run one after another, so there is no many-machine model to share (``model_xml`` says so in
-the stored model). The split is random: a sequence's class is known only after it is simulated.
+(``etd4``, preset ``paper_etd4``) is 1.4x faster per cycle end to end (3.0-3.4 against 4.0-4.9 ms) but misses
+the < 0.1 % bound on the stored features at the p99 (``docs/point_machine_speed.md``), so it is an option, not the
+default. The cycles of a sequence run one after another, so there is no many-machine model to share (``model_xml``
+says so in the stored model). The split is random: a sequence's class is known only after it is simulated.
 
 Example:
     python -m generators generate point_machine_degradation --preset paper --out data/ --workers 2 --seed 0
