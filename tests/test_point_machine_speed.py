@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from dtsim.seeding import run_rng
-from generators.point_machine import batch, config, simulator, stiff
+from generators.point_machine import batch, config, convergence, simulator, stiff
 from generators.point_machine import degradation as deg
 from generators.point_machine import physics as ph
 from generators.point_machine.curves import Generator as CurveGenerator
@@ -118,8 +118,6 @@ def test_quantisation_floor_moves_the_amplitude_features_and_never_the_durations
     # one sample; the 30 ms mean spreads it to ~0.05 W, the 100 ms mean turns that into a ramp of ~0.5 W/s for
     # 30 ms (more where the 5-sample median passes the raised code to several outputs): far below 1 % of a
     # Slope_rise of 300-1,700 W/s, but not 0.
-    from generators.point_machine import convergence
-
     floor = convergence.quantisation_floor(convergence.draw_cycles(2, 0), every=40)
     for name in ("T_total", "T_unlock", "T_run"):
         assert floor[name]["max"] == 0.0

@@ -215,16 +215,15 @@ def quantisation_floor(samples: list[tuple], every: int = 7) -> dict:
     Returns:
         {quantity: {"median": ..., "p90": ..., "max": ...}} over the samples, relative (not %).
     """
-    dt_ref = REFERENCE[1]
     rows = []
     for mach, sensors, cfg, p_ref in samples:
-        cycle = simulator.simulate_native(_plant(cfg, REFERENCE[0], dt_ref), [mach])[0]
+        cycle = simulator.simulate_native(_plant(cfg, *REFERENCE), [mach])[0]
         dt = 1.0 / cfg.record_rate_hz
         voltage, current = measure(sensors, cfg, cycle)
         power = voltage * current
         phases = detect_phases(power, dt)
-        base = np.append(features(power, dt, phases), 0.0)
-        base[-1] = base[0] / p_ref
+        f0 = features(power, dt, phases)
+        base = np.append(f0, f0[0] / p_ref)
         lsb = FULL_SCALE_A / (2**cfg.artefacts.adc_bits - 1)
         worst = np.zeros(len(QUANTITIES))
         for j in range(int(phases[0]), int(phases[4]) + 1, every):
