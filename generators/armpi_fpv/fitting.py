@@ -191,6 +191,16 @@ def rmse(pred: np.ndarray, run: dict) -> np.ndarray:
     return np.sqrt(((pred - run["temperature"]) ** 2).mean(axis=0))
 
 
+def run_folds(runs: list[dict], folds: int) -> list[tuple[list[int], list[int]]]:
+    """K folds by run: (train, test) indices into ``runs``; in name order, run i of that order is in fold i mod K."""
+    order = sorted(range(len(runs)), key=lambda i: runs[i]["name"])
+    out = []
+    for f in range(folds):
+        test = [order[i] for i in range(len(order)) if i % folds == f]
+        out.append(([i for i in order if i not in test], test))
+    return out
+
+
 def crossval(structure: Structure, runs: list[dict], folds: int, max_iter: int = 60) -> dict:
     """K-fold CV by run (runs in name order, run i in fold i mod K): model and both baselines on the same folds.
 
@@ -198,11 +208,9 @@ def crossval(structure: Structure, runs: list[dict], folds: int, max_iter: int =
         ``model_c``, ``constant_c``, ``linear_c`` (6,) mean per-run RMSE per servo; their ``*_mean_c`` means;
         ``per_run`` {name: {"model", "constant", "linear": (6,)}}; ``fold_models``; ``predictions`` {name: (n, 6)}.
     """
-    order = sorted(range(len(runs)), key=lambda i: runs[i]["name"])
     per_run, preds, fold_models = {}, {}, []
-    for f in range(folds):
-        test = [order[i] for i in range(len(order)) if i % folds == f]
-        train = [runs[i] for i in order if i not in test]
+    for train_idx, test in run_folds(runs, folds):
+        train = [runs[i] for i in train_idx]
         model = fit(structure, train, max_iter)
         lr = fit_lr(structure, train)
         fold_models.append({k: model[k] for k in ("thermal", "coef", "room_fraction", "ambient_below_k")})

@@ -83,12 +83,9 @@ def _learner(kind: str):
 
 def crossval_learner(runs: list[dict], kind: str, own: bool, folds: int = FOLDS) -> np.ndarray:
     """(runs, 6) degC per-run RMSE per servo of one learner, by the calibration's folds (run i in fold i mod K)."""
-    order = sorted(range(len(runs)), key=lambda i: runs[i]["name"])
     table = np.zeros((len(runs), 6))
-    cache = {(i, k): inputs(runs[i], k if own else None) for i in order for k in (range(6) if own else [None])}
-    for f in range(folds):
-        test = [order[i] for i in range(len(order)) if i % folds == f]
-        train = [i for i in order if i not in test]
+    cache = {(i, k): inputs(r, k if own else None) for i, r in enumerate(runs) for k in (range(6) if own else [None])}
+    for train, test in fitting.run_folds(runs, folds):
         for k in range(6):
             scope = k if own else None
             x = np.vstack([cache[i, scope][::SUBSAMPLE] for i in train])
