@@ -10,5 +10,5 @@ REGISTRY: dict[str, str] = {
     "point_machine": "generators.point_machine",
     "point_machine_degradation": "generators.point_machine.degradation",
     "armpi_fpv": "generators.armpi_fpv",
-    "armpi_real": "generators.armpi_fpv.real",
+    "armpi_real": "generators.armpi_fpv.recorded.real",
 }

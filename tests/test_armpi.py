@@ -20,7 +20,9 @@ from dtsim.physics import thermal
 from dtsim.shards import iter_dataset, read_header, shard_paths
 from dtsim.system import NO_MODEL, Slot
 from generators import armpi_fpv as arm
-from generators.armpi_fpv import calibration, faults, kinematics, real, recordings, servo_model, steps
+from generators.armpi_fpv import faults, kinematics, servo_model
+from generators.armpi_fpv.lab import calibration, steps
+from generators.armpi_fpv.recorded import real, recordings
 from generators.armpi_fpv.simulator import SCENE
 
 NET = thermal.ThermalParams(r_wc=2.0, r_ca=10.0, c_w=5.0, c_c=60.0)
@@ -382,7 +384,7 @@ def test_model_design_is_the_linear_form_of_its_prediction():
 
 def test_unit_signs_put_the_recorded_grasp_at_the_table_pointing_down():
     """The shipped signs of servos 5/4/3 (and only they, up to mirroring) put the recorded grasp at table height."""
-    from generators.armpi_fpv import torque_check
+    from generators.armpi_fpv.lab import torque_check
 
     shipped = tuple(kinematics.SIGN[k] for k in (5, 4, 3))
     z, tilt = torque_check.grasp_pose(shipped)
@@ -399,7 +401,7 @@ def test_unit_signs_put_the_recorded_grasp_at_the_table_pointing_down():
 
 
 def test_predict_command_writes_the_stable_csv_and_rmse(tmp_path, capsys):
-    from generators.armpi_fpv.calibration import main
+    from generators.armpi_fpv.lab.calibration import main
 
     runs = [recordings.DEFAULT_SOURCE / r for r in SHORT_NORMAL[1:3]]
     out = tmp_path / "out"
@@ -474,7 +476,7 @@ def test_own_current_is_the_difference_of_two_cable_drops():
 
 def test_real_overload_rates_use_only_measured_rows():
     """The 2024 logger overwrote the temperature inside a label window: the fit stops at the first labelled row."""
-    from generators.armpi_fpv import stall_check
+    from generators.armpi_fpv.lab import stall_check
 
     assert stall_check.slope(np.arange(5.0), 3.0 + 0.25 * np.arange(5.0)) == pytest.approx(0.25)
     rates = {r["run"]: r for r in stall_check.real_rates()}
@@ -490,7 +492,7 @@ def test_real_overload_rates_use_only_measured_rows():
 
 
 def test_paired_difference_is_the_mean_per_run_change_and_its_standard_error():
-    from generators.armpi_fpv import winding_check
+    from generators.armpi_fpv.lab import winding_check
 
     scores = {"a": {"per_run": {"r1": {"model": [1.0] * 6}, "r2": {"model": [2.0] * 6}, "r3": {"model": [3.0] * 6}}},
               "b": {"per_run": {"r1": {"model": [0.5] * 6}, "r2": {"model": [2.5] * 6}, "r3": {"model": [2.0] * 6}}}}
@@ -507,7 +509,7 @@ def test_an_unknown_fixed_heat_term_is_refused():
 
 def test_information_check_inputs_are_causal_exponential_means():
     """The learners' inputs at t use the recording up to t only, and the filter is the stated recursion."""
-    from generators.armpi_fpv import information_check as ic
+    from generators.armpi_fpv.lab import information_check as ic
 
     rng = np.random.default_rng(0)
     x = rng.normal(size=(400, 3))

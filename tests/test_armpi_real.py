@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dtsim.errors import UsageError
-from generators.armpi_fpv import csvrun, timestamps
+from generators.armpi_fpv.recorded import csvrun, timestamps
 
 HEADER5 = "time,position,temperature,voltage,label"
 HEADER4 = "time,position,temperature,voltage"
@@ -145,7 +145,7 @@ def test_a_failed_import_writes_nothing(tmp_path, capsys):
 
 
 def test_normal_runs_are_the_runs_without_a_label():
-    from generators.armpi_fpv import recordings
+    from generators.armpi_fpv.recorded import recordings
 
     def labelled(run):  # the label column of the six files, read directly (not through the reader)
         return any(np.loadtxt(recordings.DEFAULT_SOURCE / run / f"data_motor_{k}.csv", delimiter=",", skiprows=1,
@@ -159,7 +159,7 @@ def test_eq1_on_real_runs_injects_in_the_test_runs_only(tmp_path):
     from dtsim.dataset import generate
     from dtsim.shards import iter_dataset
     from generators import REGISTRY
-    from generators.armpi_fpv import real
+    from generators.armpi_fpv.recorded import real
 
     config = real.PRESETS["tiny_eq1"]
     out = generate(REGISTRY, "armpi_real", config, tmp_path, root_seed=3, workers=1, progress=False)

@@ -8,7 +8,7 @@ closed-form inverse kinematics of the 5-DOF arm (:mod:`.kinematics`); every move
 that the MuJoCo position servos of ``assets/mjcf/armpi_fpv`` follow (:mod:`.simulator`).
 
 Electrical and thermal model per servo (:mod:`.servo_model`, structure chosen by cross-validation by run on the
-real normal runs and fitted by :mod:`.calibration`, parameters in :class:`.config.Electrical`): the servo's heat is
+real normal runs and fitted by :mod:`.lab.calibration`, parameters in :class:`.config.Electrical`): the servo's heat is
 a sum of terms read off the bus and the motion (idle, the cable drop its current causes on the daisy-chained
 supply, its speed), through a thermal node whose temperature the servo reports, relaxing to surroundings between
 the room and the servo's own first reading. The simulated bus (:mod:`.supply`) carries the simulated currents
@@ -21,18 +21,25 @@ profile to the recorded motor-6 temperature (the paper's injection, an edit of t
 base joint in the simulation (a joint equality at the blocking angle) while the servo keeps commanding its moves,
 so it pushes against the block at up to its torque limit and heats through the thermal model.
 
-The real recordings of the robot are a second system, ``armpi_real`` (:mod:`.real`), with the same 18 inputs.
+The real recordings of the robot are a second system, ``armpi_real`` (:mod:`.recorded.real`), with the same 18
+inputs.
 
-Files: ``config`` (Config, presets), ``kinematics`` (units <-> rad, IK), ``simulator`` (MuJoCo session loop),
-``faults``, ``channels``, ``generator`` (Generator), ``figure``, ``servo_model``, ``supply``, ``calibration``
-(+ ``fitting``, ``replay``, ``steps``, ``calibration_figures``, ``predict``, ``params.json``), ``real``
-(+ ``recordings``, ``csvrun``, ``timestamps``, ``recordings/``).
+Files, in the order a run is made: ``config`` (Config, presets, the heat terms and model ``Structure``; imports
+nothing of the package), ``kinematics`` (units <-> rad, IK), ``simulator`` (MuJoCo session loop), ``supply`` (the
+daisy-chained bus), ``servo_model`` (heat and sensor temperature), ``faults``, ``channels``, ``generator``
+(Generator), ``params.json`` (the calibrated electrical defaults). Apart from the data path, which never imports
+them: ``lab/`` (the calibration on the real recordings and its checks: ``calibration``, ``fitting``, ``replay``,
+``steps``, ``predict``, ``calibration_figures``, the ``torque``/``stall``/``winding``/``information`` checks and the
+fault ``figure``) and ``recorded/`` (the ``armpi_real`` system: ``real``, ``recordings``, ``csvrun``,
+``timestamps`` and the vendored ``recordings/`` folder).
+
+Importing this package is light: ``Generator`` (which needs MuJoCo) is imported on first access.
 
 Example:
     python -m generators generate armpi_fpv --preset paper --out data/ --workers 2 --seed 0
     python -m generators.armpi_fpv figure --out results/armpi_fpv
     python -m generators.armpi_fpv calibrate --out results/armpi_fpv_calibration
-    python -m generators.armpi_fpv.calibration predict RUN_DIR [RUN_DIR ...] --out DIR
+    python -m generators.armpi_fpv.lab.calibration predict RUN_DIR [RUN_DIR ...] --out DIR
 """
 
 from generators.armpi_fpv.config import (
@@ -49,7 +56,15 @@ from generators.armpi_fpv.config import (
     FaultConfig,
     TaskConfig,
 )
-from generators.armpi_fpv.generator import Generator
 
 __all__ = ["DATASETS", "FAULT_CLASS", "PAPER", "PAPER_STALL", "PRESETS", "SYSTEM", "TINY", "TINY_STALL", "Config",
            "Electrical", "FaultConfig", "Generator", "TaskConfig"]
+
+
+def __getattr__(name: str) -> type:
+    """``Generator``, imported on first access (the data path's MuJoCo import waits until a run is made)."""
+    if name == "Generator":
+        from generators.armpi_fpv.generator import Generator
+
+        return Generator
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

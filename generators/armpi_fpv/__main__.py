@@ -16,7 +16,7 @@ def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: ``figure`` draws the fault figure, ``calibrate`` runs :mod:`.calibration`."""
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["calibrate"]:
-        from generators.armpi_fpv.calibration import main as calibrate
+        from generators.armpi_fpv.lab.calibration import main as calibrate
 
         return calibrate(argv[1:])
     parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv", description=__doc__,
@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results/armpi_fpv"))
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    from generators.armpi_fpv.figure import figure
+    from generators.armpi_fpv.lab.figure import figure
 
     print(figure(args.out, seed=args.seed))
     return 0

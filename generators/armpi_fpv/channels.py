@@ -1,7 +1,7 @@
 """What an ArmPi run records: the channel table, the label classes and the extra arrays, in column order.
 
 The first 18 channels are the paper's inputs as the real bus reports them (the same names and units as the real
-recordings of :mod:`generators.armpi_fpv.real`); the simulator adds the unquantised truth and the winding heat.
+recordings of :mod:`generators.armpi_fpv.recorded.real`); the simulator adds the unquantised truth and the winding heat.
 """
 
 from __future__ import annotations

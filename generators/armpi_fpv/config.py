@@ -1,7 +1,7 @@
 """ArmPi FPV dataset configuration: the task, the servo electrical and thermal model, the faults, and the presets.
 
 The electrical defaults are the calibrated values of ``params.json`` beside this file (written by
-``python -m generators.armpi_fpv calibrate``, see :mod:`generators.armpi_fpv.calibration`).
+``python -m generators.armpi_fpv calibrate``, see :mod:`generators.armpi_fpv.lab.calibration`).
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
 
 SYSTEM = "armpi_fpv"
@@ -22,6 +24,8 @@ PARAMS_FILE = Path(__file__).resolve().parent / "params.json"
 KT_NM_PER_A = 0.375
 #: Fault on servo 6 is class 1.
 FAULT_CLASS = 1
+#: The heat terms a servo model may use (what each one is: :mod:`.servo_model`).
+TERMS = ("idle", "bus", "copper", "motion", "stop", "holding", "winding", "winding_held", "own", "idle_v")
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,47 @@ class TaskConfig:
         check_range("task.dead_time_s", self.dead_time_s, 0.0, 0.1)
 
 
+@dataclass(frozen=True)
+class Structure:
+    """One candidate structure: which heat terms, each shared by the six servos or one per servo.
+
+    Attributes:
+        name: label in the calibration report.
+        terms: (term, per_servo) pairs, terms from :data:`TERMS`.
+        local_ambient: each servo's surroundings start between its own first reading and the room's,
+            ``T_a,k = T0_k - w (T0_k - T0_min) - d`` with a shared fraction w (heat-soaked brackets and arm
+            links around a warm servo); False: the room's, ``T0_min - d``, for all six.
+        one_node: the sensor node alone, to its surroundings through R_s (the case node merged into the
+            surroundings: R_c and C_c at :data:`.servo_model.MERGED`).
+        fixed: terms already in W whose coefficient physics fixes at 1 (``winding``): added to the heat, not fitted.
+    """
+
+    name: str
+    terms: tuple[tuple[str, bool], ...]
+    local_ambient: bool = False
+    one_node: bool = False
+    fixed: tuple[str, ...] = ()
+
+    def n_coef(self) -> int:
+        """Heat coefficients (6 for a per-servo term, 1 for a shared one)."""
+        return sum(6 if per else 1 for _, per in self.terms)
+
+    def expand(self, coef: np.ndarray) -> dict[str, np.ndarray]:
+        """Flat coefficients -> {term: (6,) per servo}."""
+        out, i = {}, 0
+        for term, per in self.terms:
+            out[term] = np.asarray(coef[i:i + 6], float) if per else np.full(6, float(coef[i]))
+            i += 6 if per else 1
+        return out
+
+
+def structure_of(model: dict) -> Structure:
+    """The :class:`Structure` a fitted model dict describes."""
+    return Structure(model["structure"], tuple((t, bool(p)) for t, p in model["terms"]),
+                     bool(model.get("local_ambient", False)), bool(model.get("one_node", False)),
+                     tuple(model.get("fixed", ())))
+
+
 @functools.cache
 def _fitted() -> dict[str, Any]:
     """``params.json``'s ``params`` (supply, initial state) merged with its ``model``, read once per process."""
@@ -68,8 +113,6 @@ def _fitted() -> dict[str, Any]:
 
 def _model_fields(model: dict[str, Any]) -> dict[str, Any]:
     """The :class:`Electrical` fields of a calibrated model (``params.json``'s ``model``)."""
-    from generators.armpi_fpv.fitting import structure_of  # late: fitting imports this module's constants
-
     structure = structure_of(model)
     per = structure.expand(model["coef"])
     return {"structure": model["structure"], "heat_terms": tuple(t for t, _ in structure.terms),
@@ -121,8 +164,6 @@ class Electrical:
 
     def __post_init__(self) -> None:
         """Validate: six values per servo, known heat terms, positive network."""
-        from generators.armpi_fpv.servo_model import TERMS
-
         for name in ("bus_offset_mv", "v_nom_mv", "v_noise_mv", "sag_mv_per_a", "initial_mean_c", "initial_sd_c"):
             if len(getattr(self, name)) != 6:
                 raise ValueError(f"electrical.{name} must hold 6 values (servo IDs 1..6), got "

@@ -11,10 +11,8 @@ from dtsim.stability import bound_check, unstable_termination
 from dtsim.system import Run, Slot
 from generators.armpi_fpv import faults, servo_model
 from generators.armpi_fpv.channels import TEMPERATURE_6_CLEAN, sim_channels, sim_classes
-from generators.armpi_fpv.config import FAULT_CLASS, Config
-from generators.armpi_fpv.fitting import smooth_voltage
+from generators.armpi_fpv.config import FAULT_CLASS, Config, Structure
 from generators.armpi_fpv.kinematics import ACTUATOR_IDS, ID_ORDER, JOINTS, SERVO_IDS, q_to_units
-from generators.armpi_fpv.servo_model import Structure
 from generators.armpi_fpv.simulator import SCENE, Simulator
 from generators.armpi_fpv.supply import bus_voltages
 
@@ -120,7 +118,7 @@ class Generator:
         structure = Structure(el.structure, tuple((t, True) for t in el.heat_terms), el.local_ambient, el.one_node,
                               el.fixed_terms)
         coef = np.concatenate([np.asarray(row) for row in el.heat_coef])
-        feats = servo_model.features(units_read, smooth_voltage(volts_read), np.sqrt(physics["tau2"]),
+        feats = servo_model.features(units_read, servo_model.smooth_voltage(volts_read), np.sqrt(physics["tau2"]),
                                      physics["speed"], np.asarray(el.bus_offset_mv))
         temps = servo_model.predict(structure, np.asarray(el.thermal), coef, el.ambient_below_k, feats, first, self.dt,
                                     el.room_fraction)

@@ -5,7 +5,7 @@ Structure (chosen by cross-validation by run on the real normal runs, :mod:`.cal
     C_s dT_s/dt = P(t) - (T_s - T_c) / R_s          sensor node: winding and driver board (read by the bus)
     C_c dT_c/dt = (T_s - T_c) / R_s - (T_c - T_a) / R_c   case node, to the ambient T_a
 
-    P(t) = sum_m  c_m f_m(t)                         heat, linear in the terms f_m of :data:`TERMS`
+    P(t) = sum_m  c_m f_m(t)                         heat, linear in the terms f_m of :data:`.config.TERMS`
 
 The servo reports the **sensor node** (its readings swing by 10 K within a minute, far faster than a 60 g case).
 The ambient of a run is its coolest servo's first reading less ``ambient_below_k`` (the servos start warm, the
@@ -45,15 +45,13 @@ uses (exact: the network is linear, so with the time constants fixed the coeffic
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import lfilter
 
 from dtsim.physics import thermal
-from generators.armpi_fpv.config import KT_NM_PER_A
+from generators.armpi_fpv.config import KT_NM_PER_A, Structure
 
-TERMS = ("idle", "bus", "copper", "motion", "stop", "holding", "winding", "winding_held", "own", "idle_v")
 #: R_c K/W and C_c J/K of a case node merged into the surroundings (time constant 1 us: exact in the ZOH update).
 MERGED = (1e-3, 1e-3)
 #: Bus-drop scale: 100 mV.
@@ -71,40 +69,7 @@ WINDING_OHM = 1.85
 #: The LX-series nominal supply, mV (the ``idle_v`` term's scale).
 SUPPLY_NOMINAL_MV = 7400.0
 CURRENT_LIMIT_A = 4.0
-
-
-@dataclass(frozen=True)
-class Structure:
-    """One candidate structure: which heat terms, each shared by the six servos or one per servo.
-
-    Attributes:
-        name: label in the calibration report.
-        terms: (term, per_servo) pairs, terms from :data:`TERMS`.
-        local_ambient: each servo's surroundings start between its own first reading and the room's,
-            ``T_a,k = T0_k - w (T0_k - T0_min) - d`` with a shared fraction w (heat-soaked brackets and arm
-            links around a warm servo); False: the room's, ``T0_min - d``, for all six.
-        one_node: the sensor node alone, to its surroundings through R_s (the case node merged into the
-            surroundings: R_c and C_c at :data:`MERGED`).
-        fixed: terms already in W whose coefficient physics fixes at 1 (``winding``): added to the heat, not fitted.
-    """
-
-    name: str
-    terms: tuple[tuple[str, bool], ...]
-    local_ambient: bool = False
-    one_node: bool = False
-    fixed: tuple[str, ...] = ()
-
-    def n_coef(self) -> int:
-        """Heat coefficients (6 for a per-servo term, 1 for a shared one)."""
-        return sum(6 if per else 1 for _, per in self.terms)
-
-    def expand(self, coef: np.ndarray) -> dict[str, np.ndarray]:
-        """Flat coefficients -> {term: (6,) per servo}."""
-        out, i = {}, 0
-        for term, per in self.terms:
-            out[term] = np.asarray(coef[i:i + 6], float) if per else np.full(6, float(coef[i]))
-            i += 6 if per else 1
-        return out
+VOLTAGE_MEAN_SAMPLES = 10  # 1 s trailing mean of the bus voltages (read noise 44-69 mV per sample)
 
 
 def features(position: np.ndarray, voltage: np.ndarray, tau: np.ndarray, speed: np.ndarray,
@@ -119,7 +84,7 @@ def features(position: np.ndarray, voltage: np.ndarray, tau: np.ndarray, speed: 
         bus_offset_mv: (6,) mV, the no-load drop o_k.
 
     Returns:
-        {term: (n, 6)} for every term of :data:`TERMS`.
+        {term: (n, 6)} for every term of :data:`.config.TERMS`.
     """
     excess = (bus_drops_mv(voltage) - bus_offset_mv) / BUS_UNIT_MV
     drop = np.maximum(excess, 0.0)
@@ -141,6 +106,14 @@ def winding_w(tau: np.ndarray) -> np.ndarray:
     29.6 W.
     """
     return WINDING_OHM * np.minimum(np.abs(tau) / KT_NM_PER_A, CURRENT_LIMIT_A) ** 2
+
+
+def smooth_voltage(voltage: np.ndarray) -> np.ndarray:
+    """(n, 6) mV: trailing mean over the last :data:`VOLTAGE_MEAN_SAMPLES` samples (fewer at the start)."""
+    c = np.cumsum(np.vstack([np.zeros((1, voltage.shape[1])), voltage]), axis=0)
+    k = np.arange(1, voltage.shape[0] + 1)
+    lo = np.maximum(k - VOLTAGE_MEAN_SAMPLES, 0)
+    return (c[k] - c[lo]) / (k - lo)[:, None]
 
 
 def bus_drops_mv(voltage: np.ndarray) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Fitting and cross-validating :mod:`.servo_model` structures on recorded runs, and the two baselines.
 
-Runs are dicts from :func:`generators.armpi_fpv.replay.prepare_run`. The fit works on 1 s means of the 0.1 s
+Runs are dicts from :func:`generators.armpi_fpv.lab.replay.prepare_run`. The fit works on 1 s means of the 0.1 s
 features (the network's fastest time constant is several seconds); every reported error is the 0.1 s replay of
 :func:`servo_model.predict`, exactly what the predict command does. Each run weighs the same in the fit (its
 residuals are scaled by 1 / sqrt(samples)), as in the per-run RMSE it is judged by.
@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import lsq_linear, minimize
 
 from generators.armpi_fpv import servo_model
-from generators.armpi_fpv.servo_model import Structure
+from generators.armpi_fpv.config import Structure, structure_of
 
 #: Time-constant bounds (R_s K/W, C_s J/K, R_c K/W, C_c J/K) for a 60 g bus servo: the sensor node is the winding
 #: and driver board (a few grams of copper and FR4, 0.5-30 J/K); the case-to-air resistance of a 40 x 20 x 40 mm
@@ -38,20 +38,11 @@ COEF_BOUNDS = {"idle": (0.0, 3.0), "bus": (0.0, 20.0), "copper": (0.0, 50.0), "m
                "idle_v": (0.0, 3.0)}
 AMBIENT_BOUNDS = (-2.0, 10.0)
 BUS_OFFSET_PERCENTILE = 5.0
-VOLTAGE_MEAN_SAMPLES = 10  # 1 s trailing mean of the bus voltages (read noise 44-69 mV per sample)
-
-
-def smooth_voltage(voltage: np.ndarray) -> np.ndarray:
-    """(n, 6) mV: trailing mean over the last :data:`VOLTAGE_MEAN_SAMPLES` samples (fewer at the start)."""
-    c = np.cumsum(np.vstack([np.zeros((1, voltage.shape[1])), voltage]), axis=0)
-    k = np.arange(1, voltage.shape[0] + 1)
-    lo = np.maximum(k - VOLTAGE_MEAN_SAMPLES, 0)
-    return (c[k] - c[lo]) / (k - lo)[:, None]
 
 
 def bus_offsets(runs: list[dict]) -> np.ndarray:
     """(6,) mV: the no-load cable drop per servo, the 5th percentile of the smoothed drops over ``runs``."""
-    drops = np.concatenate([servo_model.bus_drops_mv(smooth_voltage(r["voltage"])) for r in runs])
+    drops = np.concatenate([servo_model.bus_drops_mv(servo_model.smooth_voltage(r["voltage"])) for r in runs])
     return np.percentile(drops, BUS_OFFSET_PERCENTILE, axis=0)
 
 
@@ -65,8 +56,8 @@ def featurise(runs: list[dict]) -> np.ndarray:
 
 def add_features(run: dict, offsets: np.ndarray) -> None:
     """Add ``feats`` (0.1 s), ``feats1`` (1 s means), ``temp1`` (1 s mean readings) to ``run``, in place."""
-    run["feats"] = servo_model.features(run["position"], smooth_voltage(run["voltage"]), run["tau"], run["speed"],
-                                        offsets)
+    run["feats"] = servo_model.features(run["position"], servo_model.smooth_voltage(run["voltage"]), run["tau"],
+                                        run["speed"], offsets)
     n = run["temperature"].shape[0] // 10
     run["feats1"] = {k: v[:n * 10].reshape(n, 10, 6).mean(axis=1) for k, v in run["feats"].items()}
     run["temp1"] = run["temperature"][:n * 10].reshape(n, 10, 6).mean(axis=1)
@@ -143,13 +134,6 @@ def on_bounds(structure: Structure, model: dict, rel: float = 0.01) -> list[str]
     if structure.local_ambient and not rel < model["room_fraction"] < 1 - rel:
         out.append(f"room_fraction={model['room_fraction']:g}")
     return out
-
-
-def structure_of(model: dict) -> Structure:
-    """The :class:`Structure` a fitted model dict describes."""
-    return Structure(model["structure"], tuple((t, bool(p)) for t, p in model["terms"]),
-                     bool(model.get("local_ambient", False)), bool(model.get("one_node", False)),
-                     tuple(model.get("fixed", ())))
 
 
 def predict_run(model: dict, run: dict) -> np.ndarray:

@@ -13,7 +13,7 @@ the limit, :func:`limit_heat_w`) and the heat. Nothing here is fitted: the stall
 model and the winding's copper loss of the loop current (:func:`.servo_model.winding_w`).
 
 Example:
-    python -m generators.armpi_fpv.stall_check --out results/armpi_stall_check
+    python -m generators.armpi_fpv.lab.stall_check --out results/armpi_stall_check
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ import numpy as np
 from dtsim.dataset import make_run, run_splits
 from generators.armpi_fpv import servo_model
 from generators.armpi_fpv.config import PRESETS, Config
-from generators.armpi_fpv.csvrun import read_run
 from generators.armpi_fpv.generator import Generator
-from generators.armpi_fpv.recordings import DEFAULT_SOURCE
+from generators.armpi_fpv.recorded.csvrun import read_run
+from generators.armpi_fpv.recorded.recordings import DEFAULT_SOURCE
 
 _G1 = "projects/maintenance_industry_4_2024/dataset/additional_training_data_group_1"
 #: The real base overloads: (run folder, what the operator did).
@@ -122,7 +122,7 @@ def check(preset: str = "stall", seed: int = 0, root: Path = DEFAULT_SOURCE) -> 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: writes ``stall_check.json`` into ``--out`` and prints the summary."""
-    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.stall_check", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.lab.stall_check", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/armpi_stall_check"))
     parser.add_argument("--preset", choices=[k for k, v in PRESETS.items() if v.faults.kind == "stall"],

@@ -20,7 +20,7 @@ The shipped model's figures are read from ``params.json`` (the calibration's CV,
 causal: its inputs at t depend on the recording up to t only (a test checks it).
 
 Example:
-    python -m generators.armpi_fpv.information_check --out results/armpi_information_check   (5-15 min)
+    python -m generators.armpi_fpv.lab.information_check --out results/armpi_information_check   (5-15 min)
 """
 
 from __future__ import annotations
@@ -34,10 +34,10 @@ import numpy as np
 from scipy.signal import lfilter
 from threadpoolctl import threadpool_limits
 
-from generators.armpi_fpv import fitting
-from generators.armpi_fpv.calibration import FOLDS, load_runs
 from generators.armpi_fpv.config import PARAMS_FILE
-from generators.armpi_fpv.recordings import DEFAULT_SOURCE
+from generators.armpi_fpv.lab import fitting
+from generators.armpi_fpv.lab.calibration import FOLDS, load_runs
+from generators.armpi_fpv.recorded.recordings import DEFAULT_SOURCE
 
 #: Heat terms of :func:`.servo_model.features` given to the learners.
 TERMS = ("bus", "own", "holding", "winding_held", "motion", "stop", "idle_v")
@@ -129,7 +129,7 @@ def check(root: Path = DEFAULT_SOURCE, folds: int = FOLDS, learners: tuple[str, 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: writes ``information_check.json`` into ``--out`` and prints the table."""
-    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.information_check", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.lab.information_check", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/armpi_information_check"))
     args = parser.parse_args(argv)

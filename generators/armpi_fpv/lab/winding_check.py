@@ -9,7 +9,7 @@ reported per servo, with its paired difference from the structure without the wi
 difference ± its standard error, runs better) and the parameters its fit on all runs puts on a bound.
 
 Example:
-    python -m generators.armpi_fpv.winding_check --out results/armpi_winding_check   (about 3 min)
+    python -m generators.armpi_fpv.lab.winding_check --out results/armpi_winding_check   (about 3 min)
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from generators.armpi_fpv import fitting
-from generators.armpi_fpv.calibration import FOLDS, load_runs
-from generators.armpi_fpv.recordings import DEFAULT_SOURCE
-from generators.armpi_fpv.servo_model import Structure
+from generators.armpi_fpv.config import Structure
+from generators.armpi_fpv.lab import fitting
+from generators.armpi_fpv.lab.calibration import FOLDS, load_runs
+from generators.armpi_fpv.recorded.recordings import DEFAULT_SOURCE
 
 _I, _B, _O, _V = ("idle", True), ("bus", True), ("own", True), ("idle_v", True)
 #: (label, structure); the first is the reference of the paired differences.
@@ -70,7 +70,7 @@ def check(root: Path = DEFAULT_SOURCE, variants: tuple = VARIANTS, folds: int = 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: writes ``winding_check.json`` into ``--out`` and prints the table."""
-    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.winding_check", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.lab.winding_check", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/armpi_winding_check"))
     args = parser.parse_args(argv)

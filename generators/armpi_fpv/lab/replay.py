@@ -15,8 +15,8 @@ from scipy.signal import savgol_filter
 
 from dtsim.errors import UsageError
 from generators.armpi_fpv.config import TaskConfig
-from generators.armpi_fpv.csvrun import read_run
 from generators.armpi_fpv.kinematics import GRIPPER_PUSH_BELOW_UNITS, ID_ORDER, JOINTS, units_to_q
+from generators.armpi_fpv.recorded.csvrun import read_run
 from generators.armpi_fpv.simulator import SCENE
 
 DT = 0.1

@@ -1,4 +1,4 @@
-"""``python -m generators.armpi_fpv.calibration predict RUN_DIR [RUN_DIR ...] --out DIR``: the model on any recording.
+"""``python -m generators.armpi_fpv.lab.calibration predict RUN_DIR ... --out DIR``: the model on any recording.
 
 Each RUN_DIR holds ``data_motor_1.csv`` ... ``data_motor_6.csv`` in any format :mod:`.csvrun` reads. The run is
 replayed through the calibrated model of ``params.json`` exactly as the calibration scores its held-back runs
@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from dtsim.errors import UsageError
-from generators.armpi_fpv import fitting
-from generators.armpi_fpv.config import PARAMS_FILE
-from generators.armpi_fpv.replay import prepare_run, read_resampled
+from generators.armpi_fpv.config import PARAMS_FILE, structure_of
+from generators.armpi_fpv.lab import fitting
+from generators.armpi_fpv.lab.replay import prepare_run, read_resampled
 
 
 def predict_runs(run_dirs: list[Path], out_dir: Path, params_path: Path = PARAMS_FILE) -> dict:
@@ -37,7 +37,7 @@ def predict_runs(run_dirs: list[Path], out_dir: Path, params_path: Path = PARAMS
     """
     shipped = json.loads(params_path.read_text())
     model = shipped["model"]
-    structure = fitting.structure_of(model)
+    structure = structure_of(model)
     lr = np.array(model["baseline_lr"])
     names = [Path(d).name for d in run_dirs]
     if len(set(names)) != len(names):
@@ -80,7 +80,7 @@ def _write_csv(path: Path, run: dict, pred: np.ndarray) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point (exit 2 with one line on a run it cannot read)."""
-    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.calibration predict", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.lab.calibration predict", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="run folders (six data_motor_k.csv each)")
     parser.add_argument("--out", type=Path, required=True, help="folder for the CSVs and rmse.json")

@@ -16,7 +16,7 @@ Three checks on the calibration's real normal runs (:func:`.calibration.load_run
    each candidate's mean per-run difference from the shipped one, with its standard error (paired by run).
 
 Example:
-    python -m generators.armpi_fpv.torque_check --out results/armpi_torque_check
+    python -m generators.armpi_fpv.lab.torque_check --out results/armpi_torque_check
 """
 
 from __future__ import annotations
@@ -32,11 +32,13 @@ import mujoco
 import numpy as np
 
 from dtsim.plot import save
-from generators.armpi_fpv import fitting, kinematics
-from generators.armpi_fpv.calibration import CANDIDATES, FOLDS, load_runs
-from generators.armpi_fpv.recordings import DEFAULT_SOURCE
-from generators.armpi_fpv.replay import _REPLAY, Replay
-from generators.armpi_fpv.servo_model import HOLD_FRICTION_NM, Structure
+from generators.armpi_fpv import kinematics, servo_model
+from generators.armpi_fpv.config import Structure
+from generators.armpi_fpv.lab import fitting
+from generators.armpi_fpv.lab.calibration import CANDIDATES, FOLDS, load_runs
+from generators.armpi_fpv.lab.replay import _REPLAY, Replay
+from generators.armpi_fpv.recorded.recordings import DEFAULT_SOURCE
+from generators.armpi_fpv.servo_model import HOLD_FRICTION_NM
 
 GRASP_UNITS = (99.0, 598.0, 72.0, 601.0, 304.0, 942.0)
 WINDOW_S, STEP_S = 30, 15
@@ -172,7 +174,7 @@ def _add_sag(runs: list[dict]) -> None:
     The level is the run's 95th percentile of servo 6's 1 s trailing-mean readings (as for the base's bus term); the
     no-load value the 5th percentile over the runs (as the bus offsets).
     """
-    sags = [np.percentile(v[:, 5], 95.0) - v for v in (fitting.smooth_voltage(r["voltage"]) for r in runs)]
+    sags = [np.percentile(v[:, 5], 95.0) - v for v in (servo_model.smooth_voltage(r["voltage"]) for r in runs)]
     offset = np.percentile(np.concatenate(sags), 5.0, axis=0)
     for r, sag in zip(runs, sags, strict=True):
         f = np.maximum(sag - offset, 0.0) / 100.0
@@ -216,7 +218,7 @@ def figure(runs: list[dict], win: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the three checks; write ``torque_check.json`` and ``armpi_torque_heating.png`` into ``--out``."""
-    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.torque_check", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.lab.torque_check", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--source", type=Path, default=DEFAULT_SOURCE)
     parser.add_argument("--out", type=Path, default=Path("results/armpi_torque_check"))

@@ -14,7 +14,7 @@ from mujoco import rollout
 
 from dtsim.physics.joint_lock import STATE_SPEC, qpos_column
 from generators.armpi_fpv.kinematics import ACTUATOR_IDS, JOINTS, REST_UNITS, SIGN, UNIT_RAD, units_to_q
-from generators.armpi_fpv.recordings import STEP_DIR
+from generators.armpi_fpv.recorded.recordings import STEP_DIR
 from generators.armpi_fpv.simulator import SCENE
 
 #: Step files of servos on the arm (``collected_data.csv`` is unusable: the servo it reads never moves).

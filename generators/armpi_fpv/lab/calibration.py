@@ -17,8 +17,8 @@ Writes ``generators/armpi_fpv/params.json`` (the generator's defaults and the pr
 ``armpi_servo_steps.png``). ``predict`` replays any recordings through the shipped model (:mod:`.predict`).
 
 Example:
-    python -m generators.armpi_fpv.calibration --out results/armpi_fpv_calibration
-    python -m generators.armpi_fpv.calibration predict RUN_DIR [RUN_DIR ...] --out DIR
+    python -m generators.armpi_fpv.lab.calibration --out results/armpi_fpv_calibration
+    python -m generators.armpi_fpv.lab.calibration predict RUN_DIR [RUN_DIR ...] --out DIR
 """
 
 from __future__ import annotations
@@ -31,11 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from dtsim.errors import UsageError
-from generators.armpi_fpv import fitting, steps
-from generators.armpi_fpv.config import PARAMS_FILE
-from generators.armpi_fpv.recordings import DEFAULT_SOURCE, NORMAL_RUNS
-from generators.armpi_fpv.replay import prepare_run, read_resampled
-from generators.armpi_fpv.servo_model import Structure
+from generators.armpi_fpv.config import PARAMS_FILE, Structure
+from generators.armpi_fpv.lab import fitting, steps
+from generators.armpi_fpv.lab.replay import prepare_run, read_resampled
+from generators.armpi_fpv.recorded.recordings import DEFAULT_SOURCE, NORMAL_RUNS
 from generators.armpi_fpv.supply import fit_supply
 
 #: Every candidate carries the winding's copper loss of its loop current (the ``winding_held`` term at its datasheet
@@ -128,13 +127,13 @@ def calibrate(root: Path, out_dir: Path, params_path: Path | None = PARAMS_FILE,
                    "cv": {k: chosen[k] for k in ("model_c", "constant_c", "linear_c", "model_mean_c",
                                                    "constant_mean_c", "linear_mean_c")},
                    "candidates": {n: s["model_mean_c"] for n, s in scores.items()},
-                   "how": "python -m generators.armpi_fpv.calibration (the real normal runs of "
-                          "generators/armpi_fpv/recordings)"}
+                   "how": "python -m generators.armpi_fpv.lab.calibration (the real normal runs of "
+                          "generators/armpi_fpv/recorded/recordings)"}
         partial = params_path.with_suffix(".json.partial")
         partial.write_text(json.dumps(payload, indent=1) + "\n")
         partial.replace(params_path)
     if figures:
-        from generators.armpi_fpv.calibration_figures import cv_figure, step_figure
+        from generators.armpi_fpv.lab.calibration_figures import cv_figure, step_figure
 
         cv_figure(data, chosen["predictions"], best.name, out_dir / "armpi_cv_runs.png")
         step_figure(step_results, out_dir / "armpi_servo_steps.png")
@@ -199,10 +198,10 @@ def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: calibrate (default) or ``predict RUN_DIR ... --out DIR``."""
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["predict"]:
-        from generators.armpi_fpv.predict import main as predict_main
+        from generators.armpi_fpv.lab.predict import main as predict_main
 
         return predict_main(argv[1:])
-    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.calibration", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m generators.armpi_fpv.lab.calibration", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--source", type=Path, default=DEFAULT_SOURCE, help="real recordings folder")
     parser.add_argument("--out", type=Path, default=Path("results/armpi_fpv_calibration"))

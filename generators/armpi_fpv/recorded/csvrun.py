@@ -24,7 +24,7 @@ import numpy as np
 
 from dtsim.errors import UsageError
 from generators.armpi_fpv.kinematics import SERVO_IDS
-from generators.armpi_fpv.timestamps import TimeError, parse_times, spread_within_stamps
+from generators.armpi_fpv.recorded.timestamps import TimeError, parse_times, spread_within_stamps
 
 COLUMNS = ("time", "position", "temperature", "voltage", "label")
 #: The authors' cleaning ranges (their notebooks clip to these and forward-fill): readings outside are bus read

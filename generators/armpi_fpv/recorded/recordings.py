@@ -13,7 +13,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-from generators.armpi_fpv.csvrun import COLUMNS, UNLABELLED, VALID, read_run  # noqa: F401  (re-exported)
+from generators.armpi_fpv.recorded.csvrun import COLUMNS, UNLABELLED, VALID, read_run  # noqa: F401  (re-exported)
 
 #: The vendored recordings (package data).
 DEFAULT_SOURCE = Path(__file__).resolve().parent / "recordings"

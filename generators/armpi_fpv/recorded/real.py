@@ -1,8 +1,8 @@
 """The real ArmPi FPV condition-monitoring recordings as a dtsim dataset (system ``armpi_real``).
 
 One run = one recorded folder of six ``data_motor_k.csv`` files (k = servo ID), read from the recordings vendored
-in ``generators/armpi_fpv/recordings/`` (public, MIT; see its SOURCE.md) by
-:func:`~generators.armpi_fpv.recordings.read_run` (documented glitches clipped to the authors' ranges and
+in ``generators/armpi_fpv/recorded/recordings/`` (public, MIT; see its SOURCE.md) by
+:func:`~generators.armpi_fpv.recorded.recordings.read_run` (documented glitches clipped to the authors' ranges and
 forward-filled). The runs carry the same 18 channels, names and units as the simulator's bus readings
 (``armpi_fpv``), so real and simulated runs enter training the same way. ``step_class`` is 1 where motor 6 carries a
 labelled fault; every motor's labels are kept in ``extras/motor_labels`` and the real (irregular) time stamps in
@@ -28,7 +28,7 @@ from generators.armpi_fpv import faults
 from generators.armpi_fpv.channels import TEMPERATURE_6_CLEAN, bus_channels, sim_classes
 from generators.armpi_fpv.config import FaultConfig
 from generators.armpi_fpv.kinematics import SERVO_IDS
-from generators.armpi_fpv.recordings import (
+from generators.armpi_fpv.recorded.recordings import (
     DEFAULT_RUNS,
     DEFAULT_SOURCE,
     NORMAL_RUNS,
