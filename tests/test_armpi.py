@@ -1,13 +1,18 @@
-"""ArmPi FPV: thermal model, supply sag, stall heating, Eq. 1 labels, faults per slot, IK (and dm_control's), servo
-step, shards' models and extras, the vendored recordings, the real-CSV loader, and the calibration."""
+"""ArmPi FPV: the package's rooms (data path, lab, recordings), thermal model, supply sag, stall heating, Eq. 1
+labels, faults per slot, IK (and dm_control's), servo step, shards' models and extras, the vendored recordings,
+the real-CSV loader, and the calibration."""
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import itertools
 import json
 import math
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import h5py
 import mujoco
@@ -21,6 +26,7 @@ from dtsim.shards import iter_dataset, read_header, shard_paths
 from dtsim.system import NO_MODEL, Slot
 from generators import armpi_fpv as arm
 from generators.armpi_fpv import faults, kinematics, servo_model
+from generators.armpi_fpv.config import PARAMS_FILE, TERMS, Structure
 from generators.armpi_fpv.lab import calibration, steps
 from generators.armpi_fpv.recorded import real, recordings
 from generators.armpi_fpv.simulator import SCENE
@@ -31,6 +37,44 @@ TINY_RUN = recordings.DEFAULT_SOURCE / recordings.DEFAULT_RUNS[9]  # 20240425_09
 
 def _column(run, name, generator):
     return run.channels[:, [c.name for c in generator.channels].index(name)]
+
+
+PACKAGE = Path(arm.__file__).parent
+
+
+def _package_imports(path: Path) -> set[str]:
+    """The ``generators.armpi_fpv`` modules a file imports anywhere (at the top or inside a function)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("generators.armpi_fpv"):
+            names |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+        elif isinstance(node, ast.Import):
+            names |= {a.name for a in node.names if a.name.startswith("generators.armpi_fpv")}
+    return names
+
+
+def test_the_data_path_imports_neither_the_lab_nor_the_recordings_and_config_is_a_leaf():
+    """The package's top level makes the data; ``lab/`` and ``recorded/`` may use it, never the other way round.
+
+    ``__main__`` is the package's command line, which hands ``figure`` and ``calibrate`` to the lab.
+    """
+    data_path = [p for p in PACKAGE.glob("*.py") if p.name != "__main__.py"]
+    for path in data_path:
+        assert not {m for m in _package_imports(path) if ".lab" in m or ".recorded" in m}, path.name
+    assert not _package_imports(PACKAGE / "config.py")
+    for path in (PACKAGE / "recorded").glob("*.py"):
+        assert not {m for m in _package_imports(path) if ".lab" in m}, path.name
+
+
+def test_the_package_config_and_the_recorded_system_import_no_mujoco():
+    """``python -m generators list`` and ``armpi_real`` need no simulator (a fresh interpreter shows what loads)."""
+    code = ("import sys, generators.armpi_fpv, generators.armpi_fpv.config; from generators import REGISTRY; "
+            "from dtsim.registry import load_system; load_system(REGISTRY, 'armpi_real'); "
+            "print('mujoco' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=PACKAGE.parents[1], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"
+    assert arm.Generator.__module__ == "generators.armpi_fpv.generator"  # the lazy attribute is the generator
 
 
 def test_thermal_model_matches_its_analytic_step_response():
@@ -349,7 +393,7 @@ def test_calibration_writes_a_model_the_generator_and_predict_run_on(tmp_path):
                                    runs=SHORT_NORMAL, candidates=calibration.CANDIDATES[:2], folds=3, figures=False,
                                    max_iter=3, step_files=steps.STEP_FILES[:1])
     written = json.loads(params_path.read_text())
-    shipped = json.loads(arm.config.PARAMS_FILE.read_text())
+    shipped = json.loads(PARAMS_FILE.read_text())
     assert set(written) == set(shipped) and set(written["model"]) == set(shipped["model"])
     assert set(written["params"]) == set(shipped["params"])
     assert report["chosen"] in [c.name for c in calibration.CANDIDATES[:2]] and len(report["runs"]) == 6
@@ -369,10 +413,10 @@ def test_model_design_is_the_linear_form_of_its_prediction():
     """The fit's linear design (heat coefficients, room fraction, ambient offset) reproduces the replay exactly."""
     rng = np.random.default_rng(0)
     n = 400
-    feats = {t: rng.uniform(0, 1, (n, 6)) for t in servo_model.TERMS}
+    feats = {t: rng.uniform(0, 1, (n, 6)) for t in TERMS}
     first = rng.uniform(25, 50, 6)
     for one_node, fixed in ((False, ()), (True, ()), (True, ("winding",))):
-        s = servo_model.Structure("x", (("idle", True), ("bus", True), ("copper", False)), True, one_node, fixed)
+        s = Structure("x", (("idle", True), ("bus", True), ("copper", False)), True, one_node, fixed)
         th = np.array([3.0, 15.0, *((1e-3, 1e-3) if one_node else (10.0, 60.0))])
         coef = rng.uniform(0, 2, s.n_coef())
         base, cols = servo_model.design(s, th, feats, first, 0.1)
@@ -455,7 +499,7 @@ def test_winding_loss_is_the_loop_current_squared_times_the_datasheet_resistance
     np.testing.assert_allclose(servo_model.winding_w(tau), [0.0, 1.85, 7.4, 29.6, 29.6])
     # as a fixed term of a one-node model: a constant 1 A (1.85 W) from T0 = T_a heats by R P (1 - e^(-t / RC))
     r, c, n = 3.0, 20.0, 3000
-    s = servo_model.Structure("x", (("idle", True),), False, True, ("winding",))
+    s = Structure("x", (("idle", True),), False, True, ("winding",))
     feats = servo_model.features(np.full((n, 6), 500.0), np.full((n, 6), 7300.0), np.full((n, 6), 0.375),
                                  np.zeros((n, 6)), np.zeros(6))
     first = np.full(6, 30.0)

@@ -3,7 +3,7 @@
 The shipped heat structure (one node: idle + bus + local ambient) is cross-validated by run (the calibration's
 folds and machinery, :func:`.fitting.crossval`) without the winding's copper loss, with it at its datasheet size
 (``winding``: no friction share; ``winding_held``: the gear train's static friction carrying the first
-``HOLD_FRICTION_NM``, the shipped one), and with the other terms the issue names: ``own`` (a servo's own current
+``HOLD_FRICTION_NM``, the shipped one), and with two other candidate terms: ``own`` (a servo's own current
 as the difference of two cable drops) and ``idle_v`` (an idle loss that depends on the supply voltage). Each is
 reported per servo, with its paired difference from the structure without the winding loss (mean per-run
 difference ± its standard error, runs better) and the parameters its fit on all runs puts on a bound.
