@@ -1,4 +1,4 @@
-"""ArmPi FPV tools: the fault figure and the calibration on the real recordings.
+"""ArmPi FPV tools from the lab: the fault figure and the calibration on the real recordings.
 
 Example:
     python -m generators.armpi_fpv figure --out results/armpi_fpv
@@ -13,7 +13,7 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point: ``figure`` draws the fault figure, ``calibrate`` runs :mod:`.calibration`."""
+    """Command-line entry point: ``figure`` draws the fault figure, ``calibrate`` runs :mod:`.lab.calibration`."""
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["calibrate"]:
         from generators.armpi_fpv.lab.calibration import main as calibrate

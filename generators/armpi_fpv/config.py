@@ -136,7 +136,7 @@ def _default(name: str) -> Any:
 class Electrical:
     """Servo electro-thermal model and bus supply; per-servo tuples are ordered by servo ID 1..6.
 
-    Defaults are the calibrated values in ``generators/armpi_fpv/params.json`` (:mod:`.calibration`: the
+    Defaults are the calibrated values in ``generators/armpi_fpv/params.json`` (:mod:`.lab.calibration`: the
     structure chosen by cross-validation by run on the real normal runs, then fitted on all of them; the file
     also holds the CV errors). :meth:`from_fitted` builds one from any such file. The model is
     :mod:`.servo_model`: heat ``sum_m heat_coef[m] * term_m`` (plus the ``fixed_terms``, heats in W whose

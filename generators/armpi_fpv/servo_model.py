@@ -1,6 +1,6 @@
 """The ArmPi bus servo's electro-thermal model: what heats a servo, and what its temperature sensor reads.
 
-Structure (chosen by cross-validation by run on the real normal runs, :mod:`.calibration`)::
+Structure (chosen by cross-validation by run on the real normal runs, :mod:`.lab.calibration`)::
 
     C_s dT_s/dt = P(t) - (T_s - T_c) / R_s          sensor node: winding and driver board (read by the bus)
     C_c dT_c/dt = (T_s - T_c) / R_s - (T_c - T_a) / R_c   case node, to the ambient T_a
@@ -25,7 +25,7 @@ the heat flowing out, ``R_s P(0)``. The heat terms:
   above 950 units), where the loop pushes on a stop;
 - ``holding``: the rigid-body torque's magnitude above the gear train's static friction,
   ``max(|tau| - HOLD_FRICTION_NM, 0)``, N m (the current a holding servo draws grows with the load its gears do
-  not hold; not in the shipped structure, scored by :mod:`.torque_check`);
+  not hold; not in the shipped structure, scored by :mod:`.lab.torque_check`);
 - ``winding``: the copper loss of the servo's own loop current, W, with no fitted coefficient:
   ``R_W min(|tau| / K_t, I_max)^2`` (:func:`winding_w`), tau the loop's effort (the MJCF actuator's torque in
   the generator, already clamped at its 1.5 N m limit; the rigid-body torque in a replay). A structure takes it
@@ -60,7 +60,7 @@ BUS_UNIT_MV = 100.0
 GRIPPER_STOP_UNITS = 120.0
 END_BAND_UNITS = 50.0
 #: N m of load a servo's gear train holds by static friction (the ``holding`` term's threshold; 0.2 of 0 / 0.2 /
-#: 0.35 scored best in :mod:`.torque_check`).
+#: 0.35 scored best in :mod:`.lab.torque_check`).
 HOLD_FRICTION_NM = 0.2
 #: Winding-plus-driver resistance, ohm: the 4 A stall current Hiwonder lists for its LX-225 bus servo at 7.4 V
 #: (7.4 V / 4 A; product page, hiwonder.com), the current limit of the loop (the stall current) and the joint
@@ -69,7 +69,9 @@ WINDING_OHM = 1.85
 #: The LX-series nominal supply, mV (the ``idle_v`` term's scale).
 SUPPLY_NOMINAL_MV = 7400.0
 CURRENT_LIMIT_A = 4.0
-VOLTAGE_MEAN_SAMPLES = 10  # 1 s trailing mean of the bus voltages (read noise 44-69 mV per sample)
+#: Samples in the trailing mean of the bus voltages that the model reads (1 s at 10 Hz; read noise 44-69 mV a
+#: sample).
+VOLTAGE_MEAN_SAMPLES = 10
 
 
 def features(position: np.ndarray, voltage: np.ndarray, tau: np.ndarray, speed: np.ndarray,
