@@ -19,10 +19,11 @@ from dtsim.seeding import run_rng
 from dtsim.shards import iter_dataset, read_header, shard_paths
 from generators import REGISTRY
 from generators import point_machine as pm
-from generators.point_machine import ablation, batch, config, convergence, simulator, stiff
+from generators.point_machine import ablation, batch, config, sequences, simulator, stiff
 from generators.point_machine import degradation as deg
 from generators.point_machine import physics as ph
 from generators.point_machine.features import FEATURE_NAMES, FEATURE_UNITS, detect_phases, features, smooth
+from generators.point_machine.lab import convergence
 from generators.point_machine.machine import build_machine
 from generators.point_machine.scenario import draw_artefacts, draw_machine
 from generators.point_machine.sensors import measure
@@ -640,7 +641,7 @@ def test_batched_post_processing_equals_the_per_curve_definitions():
     cfg = deg.PAPER
     rng = run_rng(11, 0)
     machine = draw_machine(rng, cfg)
-    drawn = [deg.draw_cycle(rng, cfg, machine, 3e4 * k, 0.25 * k) for k in range(5)]
+    drawn = [sequences.draw_cycle(rng, cfg, machine, 3e4 * k, 0.25 * k) for k in range(5)]
     cycles = simulator.simulate_native(cfg, [m for m, _, _ in drawn])
     draws = [d for _, d, _ in drawn]
     r = np.random.default_rng(1)

@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 
 from dtsim.seeding import run_rng
-from generators.point_machine import batch, config, convergence, simulator, stiff
+from generators.point_machine import batch, config, sequences, simulator, stiff
 from generators.point_machine import degradation as deg
 from generators.point_machine import physics as ph
 from generators.point_machine.curves import Generator as CurveGenerator
 from generators.point_machine.features import detect_phases, features
+from generators.point_machine.lab import convergence
+from generators.point_machine.scenario import draw_machine
 from generators.point_machine.sensors import measure
 
 
@@ -64,9 +66,10 @@ def test_integrator_default_is_the_papers_rk4_and_rk4_is_the_plain_kernel():
     rng = run_rng(8, 0)
     int(rng.integers(cfg.cycles[0], cfg.cycles[1] + 1))
     start = float(rng.uniform(0, cfg.period_days)) * 86400.0
-    machine = deg.draw_machine(rng, cfg)
-    wear, _ = deg.wear_curve(cfg.wear, 3, rng)
-    drawn = [deg.draw_cycle(rng, cfg, machine, start + k * 86400.0 / cfg.cycles_per_day, wear[k]) for k in range(3)]
+    machine = draw_machine(rng, cfg)
+    wear, _ = sequences.wear_curve(cfg.wear, 3, rng)
+    dt = 86400.0 / cfg.cycles_per_day
+    drawn = [sequences.draw_cycle(rng, cfg, machine, start + k * dt, wear[k]) for k in range(3)]
     by_hand = []
     for mach, draws, _ in drawn:
         ud = ph.pack_userdata(mach.params[None], mach.tables[None], 1e-3)
@@ -98,8 +101,8 @@ def test_latched_tail_current_decays_exactly_by_the_open_circuit_time_constant()
     # exp(-1 ms / tau) per sample (to rounding) while the rod rests against the end stop.
     cfg = dataclasses.replace(deg.TINY, integrator="etd4", physics_dt_s=1e-3)
     rng = run_rng(2, 0)
-    machine = deg.draw_machine(rng, cfg)
-    mach, _, _ = deg.draw_cycle(rng, cfg, machine, 0.0, 0.3)
+    machine = draw_machine(rng, cfg)
+    mach, _, _ = sequences.draw_cycle(rng, cfg, machine, 0.0, 0.3)
     assert mach.params[ph.P["latch_open"]] == 1.0
     ud = ph.pack_userdata(mach.params[None], mach.tables[None], 1e-3)
     params = mach.params.copy()

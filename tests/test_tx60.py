@@ -16,7 +16,7 @@ from dtsim.seeding import run_rng
 from dtsim.shards import iter_dataset, validate_dataset, validate_shard
 from generators import REGISTRY
 from generators import staubli_tx60 as tx
-from generators.staubli_tx60.figure import tool_path
+from generators.staubli_tx60.lab.figure import tool_path
 
 CLEAN = dataclasses.replace(
     tx.TINY, randomisation=dataclasses.replace(tx.TINY.randomisation, noise_q_rad=(0.0, 0.0), noise_ee_m=(0.0, 0.0))

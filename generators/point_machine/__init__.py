@@ -8,17 +8,21 @@ RK4 at 0.1 ms. Presets: ``paper`` 5,000 curves (C1-C5: 2000/900/500/800/800), ``
 Generator B (cross-generator validation), ``tiny`` and ``tiny_b`` their test-sized versions. The degradation
 sequences are their own system, ``point_machine_degradation`` (:mod:`generators.point_machine.degradation`).
 
-Modules, in the order a record is made:
+The data path, in the order a record is made:
 
 - ``config``: the configs (:class:`Plant` shared with the degradation sequences), presets;
 - ``scenario``: what each record draws (machine, condition, artefacts, measurement noise);
 - ``machine``: the draws as native parameters of one machine;
-- ``physics``: the native callbacks and the numba RK4 of the same equations;
+- ``physics``: the native callbacks and the numba RK4 of the same equations; ``stiff``: the exponential integrators;
 - ``simulator``: the many-machine MuJoCo model, its stepping loop, the numba path;
-- ``sensors``: the measurement chain;
+- ``sensors``: the measurement chain; ``batch``: the same chain and the features, compiled over a batch of records;
 - ``features``: phase detection and the 12 features of Table 4;
-- ``curves`` (this system's generator), ``degradation`` (the other system), ``ablation`` (test sets with
-  artefacts switched off), ``report`` (signatures beside the paper's, ``python -m generators.point_machine``).
+- ``curves``: this system's generator.
+
+Beside it: ``degradation`` (the other system's config and presets) with ``sequences`` (its generator), ``ablation``
+(the Table 11 test sets: a dataset's test records regenerated with artefacts off, ``python -m generators
+ablation``), and ``lab/`` (studies of the model no dataset needs: the integrator convergence and the signature
+report, ``python -m generators.point_machine``). Importing this package imports no MuJoCo or numba.
 
 Example:
     python -m generators generate point_machine --preset paper --out data/ --workers 2 --seed 0

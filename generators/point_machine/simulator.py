@@ -83,8 +83,8 @@ def model_xml(n_machines: int, n_table: int, dt: float, stepped_by: str = "mujoc
         "rk4": ("RK4 kernel generators.point_machine.physics.integrate_cycle",
                 "the tests check that kernel against mj_step of this model to 1e-9"),
     }.get(integrator, (f"exponential ({integrator}) kernel generators.point_machine.stiff."
-                        "integrate_cycle_exponential", "generators.point_machine.convergence measures it against RK4 "
-                        "at 0.1 ms"))
+                        "integrate_cycle_exponential",
+                        "generators.point_machine.lab.convergence measures it against RK4 at 0.1 ms"))
     text = {
         "mujoco": f"{machines}, one slide joint each: copies of assets/mjcf/point_machine/point_machine.xml composed "
                   f"with MjSpec. Stepped by MuJoCo (RK4, dt = {dt!r} s) with the native callbacks of "

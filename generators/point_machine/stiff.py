@@ -22,7 +22,7 @@ Ostermann, "Exponential integrators", Acta Numerica 19, 2010). With h the step a
 
 Both integrate a linear decay (the open circuit's current) exactly; where Lambda is 0 (the position) they are
 Heun's method and the classical RK4. The first ``SWITCH_ON_S`` of a cycle (the inrush) are stepped finer.
-``generators/point_machine/convergence.py`` measures both against RK4 at 0.1 ms (``docs/point_machine.md``).
+``generators/point_machine/lab/convergence.py`` measures both against RK4 at 0.1 ms (``docs/point_machine.md``).
 """
 
 from __future__ import annotations

@@ -16,8 +16,11 @@ Presets (:mod:`.config`), each with its own class map (:mod:`.faults`):
 
 Physics runs natively: ``mujoco.rollout`` steps the whole 1 kHz reference in C, in one segment per fault event.
 
-Files: ``config`` (Config, presets, rated speeds), ``trajectory`` (squares, IK), ``simulator`` (model, servo,
-fault events), ``faults`` (class maps, draws, labels), ``generator`` (Generator), ``figure``.
+The data path, in the order a run is made: ``config`` (Config, presets, rated speeds), ``trajectory`` (squares,
+IK), ``simulator`` (model, servo, fault events), ``faults`` (class maps, draws, labels), ``generator``
+(Generator). The figure of the paper's Fig. 2-4 is in ``lab/`` (``python -m generators.staubli_tx60``). Importing
+this package imports no MuJoCo: ``Generator``, ``Simulator``, ``SCENE`` and the arm's
+OPW geometry ``TX60_OPW`` (:mod:`.trajectory`) load on first use.
 
 Example:
     python -m generators generate staubli_tx60 --preset paper --out data/ --workers 2 --seed 0
@@ -35,15 +38,26 @@ from generators.staubli_tx60.config import (
     SYSTEM,
     TILTED_TOOL,
     TINY,
-    TX60_OPW,
     Config,
     FaultConfig,
     RandomisationConfig,
     TrajectoryConfig,
 )
-from generators.staubli_tx60.generator import Generator
-from generators.staubli_tx60.simulator import SCENE, Simulator
 
 __all__ = ["DATASETS", "JOINTS", "LOAD_RATING_NM", "N_JOINTS", "PAPER", "PRESETS", "RATED_SPEED_RAD_S", "SCENE",
            "SYSTEM", "TILTED_TOOL", "TINY", "TX60_OPW", "Config", "FaultConfig", "Generator", "RandomisationConfig",
            "Simulator", "TrajectoryConfig"]
+
+_LAZY = {"Generator": "generators.staubli_tx60.generator", "Simulator": "generators.staubli_tx60.simulator",
+         "SCENE": "generators.staubli_tx60.simulator", "TX60_OPW": "generators.staubli_tx60.trajectory"}
+
+
+def __getattr__(name: str):
+    """The names of ``_LAZY`` on first use: listing the registry imports no MuJoCo."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value

@@ -3,7 +3,7 @@
 import argparse
 from pathlib import Path
 
-from generators.staubli_tx60.figure import figure
+from generators.staubli_tx60.lab.figure import figure
 
 parser = argparse.ArgumentParser(prog="python -m generators.staubli_tx60",
                                  description="Draw the TX60 figure (squares, joints nominal vs. locked).")

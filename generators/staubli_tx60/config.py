@@ -12,15 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
-from dtsim.physics.kinematics import OPWParameters
 
 SYSTEM = "staubli_tx60"
 N_JOINTS = 6
 JOINTS = tuple(f"joint_{i}" for i in range(1, N_JOINTS + 1))
-
-#: OPW geometry of the TX60 (ROS-Industrial staubli_experimental, opw_parameters_tx2_60.yaml, TX2-60 of the same
-#: geometry; source T2 of docs/references.md): a1, a2, b, c1, c2, c3, c4 in m.
-TX60_OPW = OPWParameters(a1=0.0, a2=0.0, b=0.020, c1=0.375, c2=0.290, c3=0.310, c4=0.070)
 
 #: Tool orientation: tool z tilted 35 deg from vertical, along (0.423, 0.383, -0.821), so that all six joints move
 #: (with a vertical tool, q4 stays at 0 and a J4 lock would have no effect). Checked with MuJoCo on the URDF model

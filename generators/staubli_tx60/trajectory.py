@@ -7,8 +7,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dtsim.physics.kinematics import opw_ik
-from generators.staubli_tx60.config import RATED_SPEED_RAD_S, TILTED_TOOL, TX60_OPW, Config
+from dtsim.physics.kinematics import OPWParameters, opw_ik
+from generators.staubli_tx60.config import RATED_SPEED_RAD_S, TILTED_TOOL, Config
+
+#: OPW geometry of the TX60 (ROS-Industrial staubli_experimental, opw_parameters_tx2_60.yaml, TX2-60 of the same
+#: geometry; source T2 of docs/references.md): a1, a2, b, c1, c2, c3, c4 in m.
+TX60_OPW = OPWParameters(a1=0.0, a2=0.0, b=0.020, c1=0.375, c2=0.290, c3=0.310, c4=0.070)
 
 #: Smallest distance kept from a joint limit, rad.
 JOINT_MARGIN_RAD = 0.1

@@ -22,7 +22,7 @@ how many samples (p99). The default candidates include RK4 at 0.05 ms: the refer
 the pipeline does for a change of the curve that is certainly below the reference's error.
 
 Example:
-    python -m generators.point_machine.convergence --curves 200 --cycles 200 --out /tmp/convergence
+    python -m generators.point_machine.lab.convergence --curves 200 --cycles 200 --out /tmp/convergence
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import numpy as np
 from dtsim.seeding import run_rng
 from generators.point_machine import config as curve_config
 from generators.point_machine import degradation as deg
-from generators.point_machine import simulator
+from generators.point_machine import sequences, simulator
 from generators.point_machine.config import Plant
 from generators.point_machine.curves import Generator as CurveGenerator
 from generators.point_machine.features import FEATURE_NAMES, PHASE_BOUNDARIES, detect_phases, features
@@ -72,14 +72,15 @@ def draw_curves(n: int, seed: int) -> list[tuple]:
 
 
 def draw_cycles(n: int, seed: int) -> list[tuple]:
-    """``n`` degradation cycles, each its own machine at a uniform wear in [0, 1.1] (draws as ``deg.Generator``)."""
+    """``n`` degradation cycles, each its own machine at a uniform wear in [0, 1.1] (as the sequences draw them)."""
     cfg = dataclasses.replace(deg.PAPER, physics_dt_s=REFERENCE[1])  # the machine of the reference step
     out = []
     for k in range(n):
         rng = run_rng(seed, 1_000_000 + k)
         machine = draw_machine(rng, cfg)
         wear = float(rng.uniform(0.0, 1.1))
-        mach, sensors, _ = deg.draw_cycle(rng, cfg, machine, float(rng.uniform(0, cfg.period_days)) * 86400.0, wear)
+        timestamp_s = float(rng.uniform(0, cfg.period_days)) * 86400.0
+        mach, sensors, _ = sequences.draw_cycle(rng, cfg, machine, timestamp_s, wear)
         out.append((mach, sensors, cfg, reference_power(cfg, cfg.machines[machine["machine"]], cfg.stall_nm)))
     return out
 
@@ -241,7 +242,7 @@ def quantisation_floor(samples: list[tuple], every: int = 7) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Command line: draw, integrate, write ``summary.json`` and ``summary.md`` under ``--out``."""
-    parser = argparse.ArgumentParser(prog="python -m generators.point_machine.convergence", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m generators.point_machine.lab.convergence", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--curves", type=int, default=200, help="curves of the curve dataset")
     parser.add_argument("--cycles", type=int, default=200, help="degradation cycles")
