@@ -6,17 +6,21 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import h5py
 import mujoco
 import numpy as np
 import pytest
 
-from dtsim.dataset import generate, make_run, run_splits, slots
+from dtsim.dataset import make_run, run_splits, slots
 from dtsim.errors import UsageError
 from dtsim.physics import dcmotor
 from dtsim.seeding import run_rng
-from dtsim.shards import iter_dataset, read_header, shard_paths
+from dtsim.shards import iter_dataset, load_manifest, read_header, shard_paths
 from generators import REGISTRY
 from generators import point_machine as pm
 from generators.point_machine import ablation, batch, config, sequences, simulator, stiff
@@ -378,6 +382,18 @@ def test_degradation_model_xml_says_it_is_not_stepped_by_mujoco():
     assert mujoco.MjModel.from_xml_string(text).njnt == 1
 
 
+def test_the_registered_modules_import_no_mujoco_or_numba():
+    """``python -m generators list`` and the ablation parser read Config and PRESETS only: nothing heavy loads."""
+    names = [n for n, path in REGISTRY.items() if path.startswith("generators.point_machine")]
+    code = ("import sys; from dtsim.registry import load_system; from generators import REGISTRY; "
+            "import generators.point_machine.ablation; "
+            f"[load_system(REGISTRY, n).PRESETS for n in {names!r}]; "
+            "print(sorted(m for m in ('mujoco', 'numba') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    assert names and done.stdout.strip() == "[]"
+
+
 def test_extras_carry_names_and_units():
     gen = pm.Generator(config.TINY)
     spec = {e.name: e for e in gen.extras_spec}
@@ -391,10 +407,9 @@ def test_extras_carry_names_and_units():
 # ----------------------------------------------------------------------------------------------- ablation sets
 
 
-@pytest.fixture(scope="module")
-def tiny_curves(tmp_path_factory):
-    root = tmp_path_factory.mktemp("pm_ablation")
-    return generate(REGISTRY, "point_machine", config.TINY, root / "data", root_seed=5, workers=1, progress=False)
+@pytest.fixture
+def tiny_curves(tiny_datasets):
+    return tiny_datasets["point_machine"]
 
 
 def test_shards_name_the_features(tiny_curves):
@@ -404,13 +419,24 @@ def test_shards_name_the_features(tiny_curves):
     assert extras["phase_times_true"]["unit"] == "s"
 
 
-def test_overrides_of_the_variants():
-    assert ablation.overrides("emi") == ["artefacts.emi=false"]
-    assert ablation.overrides("four") == [f"artefacts.{a}=false" for a in ablation.TABLE11_ARTEFACTS]
-    assert len(ablation.overrides("all")) == 6 == len(ablation.ARTEFACTS)
-    assert set(ablation.ARTEFACTS) <= {f.name for f in dataclasses.fields(config.ArtefactConfig)}
+def test_variants_switch_off_their_artefacts():
+    assert ablation.switched_off("emi") == ("emi",)
+    assert ablation.switched_off("four") == ablation.TABLE11_ARTEFACTS
+    assert set(ablation.switched_off("all")) == set(config.ARTEFACT_SWITCHES)  # every switch the config has
     with pytest.raises(UsageError):
-        ablation.overrides("noise")
+        ablation.switched_off("noise")
+
+
+def test_the_ablation_record_must_match_the_switches():
+    record = config.AblationConfig(variant="emi", off=("emi",), source="point_machine")
+    off = dataclasses.replace(config.TINY.artefacts, emi=False)
+    assert dataclasses.replace(config.TINY, artefacts=off, ablation=record).ablation.off == ("emi",)
+    with pytest.raises(ValueError, match="artefacts.emi, which is on"):
+        dataclasses.replace(config.TINY, ablation=record)
+    with pytest.raises(ValueError, match="not an artefact switch"):
+        config.AblationConfig(variant="x", off=("adc_bits",), source="point_machine")
+    with pytest.raises(ValueError, match="all given"):
+        config.AblationConfig(variant="emi")
 
 
 def test_test_run_range_reads_the_test_masks(tiny_curves):
@@ -422,29 +448,34 @@ def test_test_run_range_reads_the_test_masks(tiny_curves):
     assert ablation.test_run_range(tiny_curves, 1) == (min(test), min(test) + 1)
 
 
-def test_ablation_set_differs_only_where_the_artefact_acted(tiny_curves, tmp_path):
+def test_ablation_set_differs_only_where_the_artefact_acted_and_says_what_it_is(tiny_curves, tmp_path):
     original = {r.run_index: r for r in iter_dataset(tiny_curves)}
-    (folder,) = ablation.make_ablation_sets(tiny_curves, ["vibration"], tmp_path, workers=1, progress=False)
+    (folder,) = ablation.make_ablation_sets(tiny_curves, ["supply"], tmp_path, workers=1, progress=False)
     start, stop = ablation.test_run_range(tiny_curves)
-    assert folder == tmp_path / f"vibration_off-{start}-{stop}"
+    manifest = load_manifest(folder)
+    assert manifest["runs"] == [start, stop]
+    assert manifest["config"]["ablation"] == {"variant": "supply", "off": ["supply"], "max_runs": 0,
+                                              "source": load_manifest(tiny_curves)["dataset"]}
     records = list(iter_dataset(folder))
     assert [r.run_index for r in records] == list(range(start, stop))
     touched = set()
     for rec in records:
         before = original[rec.run_index]
         assert rec.split == before.split and rec.params["artefacts"] == before.params["artefacts"]
-        if before.params["artefacts"]["vibrating"]:  # train vibration acts on ~15 % of the records only
+        if before.params["artefacts"]["remote"]:  # supply drift and spikes act on remote stations' records only
             assert not np.array_equal(rec.channels, before.channels)
             touched.add(rec.run_index)
         else:
             np.testing.assert_array_equal(rec.channels, before.channels)
             np.testing.assert_array_equal(rec.extras["features"], before.extras["features"])
-    assert 0 < len(touched) < len(records)  # seed 5: one record of each kind in the test split
+    assert 0 < len(touched) < len(records)  # seed 7: one record of each kind in the test split
     stamp = [p.stat().st_mtime_ns for p in shard_paths(folder)]
-    assert ablation.make_ablation_sets(tiny_curves, ["vibration"], tmp_path, workers=1, progress=False) == [folder]
+    assert ablation.make_ablation_sets(tiny_curves, ["supply"], tmp_path, workers=1, progress=False) == [folder]
     assert [p.stat().st_mtime_ns for p in shard_paths(folder)] == stamp  # a finished set is reused
+    with pytest.raises(UsageError, match="itself an ablation set"):
+        ablation.make_ablation_sets(folder, ["emi"], tmp_path, workers=1, progress=False)
     with pytest.raises(UsageError):
-        ablation.make_ablation_sets(tiny_curves, ["vibration", "bogus"], tmp_path, workers=1, progress=False)
+        ablation.make_ablation_sets(tiny_curves, ["supply", "bogus"], tmp_path, workers=1, progress=False)
     with pytest.raises(UsageError):
         ablation.make_ablation_sets(tmp_path / "missing", ["emi"], tmp_path, workers=1, progress=False)
 
@@ -457,8 +488,9 @@ def test_ablation_cli_glue(tiny_curves, tmp_path, capsys):
     args = parser.parse_args([str(tiny_curves), "--variants", "emi", "--max-runs", "1", "--out", str(tmp_path),
                               "--workers", "1", "--no-progress"])
     assert ablation.cli_main(args) == 0
-    start, _ = ablation.test_run_range(tiny_curves)
-    assert capsys.readouterr().out.strip() == str(tmp_path / f"emi_off-{start}-{start + 1}")
+    (folder,) = [Path(line) for line in capsys.readouterr().out.split()]
+    record = load_manifest(folder)["config"]["ablation"]
+    assert (record["variant"], record["max_runs"], load_manifest(folder)["n_runs"]) == ("emi", 1, 1)
     with pytest.raises(UsageError):
         ablation.cli_main(parser.parse_args([str(tiny_curves), "--variants", ",", "--out", str(tmp_path)]))
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from dtsim import config as cfg
 from dtsim.dataset import generate
 from dtsim.registry import load_system, preset
 from dtsim.shards import iter_dataset, load_manifest, read_header, shard_paths, validate_dataset
@@ -27,16 +26,14 @@ from training.point_machine.models import CNN1D, CNNLSTM, MODELS, LSTMNet, build
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """Tiny Generator A, Generator B and degradation datasets (7 sequences, so every split has one), and the
-    ``emi`` ablation set of Generator A's test records, made by the generators' function."""
-    root = tmp_path_factory.mktemp("pm_study") / "data"
-    out = {}
-    for key, system, name, overrides in (("a", "point_machine", "tiny", []), ("b", "point_machine", "tiny_b", []),
-                                         ("deg", "point_machine_degradation", "tiny", ["n_runs=7"])):
-        config = cfg.with_overrides(preset(load_system(REGISTRY, system), name), overrides)
-        out[key] = generate(REGISTRY, system, config, root, root_seed=7, workers=1, progress=False)
-    out["ablation_root"] = root.parent / "ablation"
+def tiny(tiny_datasets, tmp_path_factory):
+    """The session's tiny Generator A and degradation datasets, a tiny Generator B (same seed), and the ``emi``
+    ablation set of Generator A's test records, made by the generators' function."""
+    root = tmp_path_factory.mktemp("pm_study")
+    out = {"a": tiny_datasets["point_machine"], "deg": tiny_datasets["point_machine_degradation"]}
+    out["b"] = generate(REGISTRY, "point_machine", preset(load_system(REGISTRY, "point_machine"), "tiny_b"),
+                        root / "data", root_seed=7, workers=1, progress=False)
+    out["ablation_root"] = root / "ablation"
     out["emi"] = make_ablation_sets(out["a"], ["emi"], out["ablation_root"], workers=1, progress=False)[0]
     return out
 
@@ -198,34 +195,54 @@ def test_generate_runs_subset_keeps_seeds_and_splits(tiny, tmp_path, capsys):
     assert not (tmp_path / "bad").exists()
 
 
-def test_ablation_sets_are_found_checked_and_never_made_here(tiny, tmp_path, capsys):
-    study = Config(data=str(tiny["a"]), ablation_root=str(tiny["ablation_root"]), ablation_variants=("emi",),
-                   cache=str(tmp_path / "cache"))
-    runs = ablation.ablation_runs(pmd.load_curves(tiny["a"], tmp_path / "cache"), 0)
-    assert ablation.ablation_folder(study, "emi", runs) == tiny["emi"]
-    assert ablation.require_ablation_sets(study, runs) == {"emi": (tiny["emi"], ["emi"])}
+def _copy_set(tiny, folder, **changes):
+    """A copy of the ``emi`` set at ``folder`` with manifest keys (``config.<key>`` for config fields) changed."""
+    shutil.copytree(tiny["emi"], folder)
+    manifest = load_manifest(folder)
+    for key, value in changes.items():
+        if key.startswith("config_"):
+            manifest["config"] = {**manifest["config"], key.removeprefix("config_"): value}
+        else:
+            manifest[key] = value
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    return folder
+
+
+def test_ablation_sets_are_found_by_their_record_checked_and_never_made_here(tiny, tmp_path, capsys):
+    study = Config(data=str(tiny["a"]), ablation_root=str(tiny["ablation_root"]), cache=str(tmp_path / "cache"))
+    runs = tuple(load_manifest(tiny["emi"])["runs"])
+    assert ablation.find_ablation_sets(study) == {"emi": tiny["emi"]}
+    assert ablation.require_ablation_sets(study) == ({"emi": (tiny["emi"], ["emi"])}, runs)
+    # found by the record in its manifest, whatever its folder is called; sets of another max_runs are left alone
+    root = tmp_path / "renamed"
+    _copy_set(tiny, root / "anything")
+    record = load_manifest(tiny["emi"])["config"]["ablation"]
+    _copy_set(tiny, root / "quick", config_ablation={**record, "max_runs": 150})
+    moved = Config(data=study.data, ablation_root=str(root))
+    assert ablation.find_ablation_sets(moved) == {"emi": root / "anything"}
     # a missing set: one line naming the generators' command, exit 2, and nothing generated
     assert main(["ablation", *_args(tiny, tmp_path / "out", "--ablation-variants", "emi,sags")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert err.startswith("error: ablation test sets missing") and "(sags)" in err
+    assert err.startswith("error: ablation test sets of") and "(sags)" in err
     assert (f"`python -m generators ablation {tiny['a']} --variants sags --max-runs 0 --out "
             f"{tiny['ablation_root']} --workers 2`") in err
-    assert not (tiny["ablation_root"] / f"sags_off-{runs[0]}-{runs[1]}").exists()
-    # a set of another root seed, or of other runs, is rejected
-    for key, value, problem in (("root_seed", 8, "root_seed 8 != 7"), ("runs", [runs[0], runs[1] + 1], "runs")):
-        other = tmp_path / key / tiny["emi"].name
-        shutil.copytree(tiny["emi"], other)
-        manifest = load_manifest(other)
-        (other / "manifest.json").write_text(json.dumps({**manifest, key: value}))
+    assert sorted(p.name for p in tiny["ablation_root"].iterdir()) == [tiny["emi"].name]
+    # a set of another root seed, another config or a switch it did not turn off is rejected
+    artefacts = load_manifest(tiny["emi"])["config"]["artefacts"]
+    for changes, problem in (({"root_seed": 8}, "root_seed 8 != 7"),
+                             ({"config_runs_per_shard": 3}, "config differs"),
+                             ({"config_artefacts": {**artefacts, "emi": True}}, "not all on in the source")):
+        other = _copy_set(tiny, tmp_path / problem.split()[0] / "set", **changes)
         with pytest.raises(ValueError, match=problem):
-            ablation.check_ablation_set(study, other, runs)
-
-
-def test_switched_off_artefacts_are_read_from_the_manifest():
-    original = {"artefacts": {"emi": True, "sags": True, "sensor": True, "adc_bits": 12}}
-    made = {"artefacts": {"emi": False, "sags": True, "sensor": False, "adc_bits": 12}}
-    assert ablation.switched_off(original, made) == ["emi", "sensor"]
-    assert ablation.switched_off(original, original) == []
+            ablation.check_ablation_set(study, other)
+    # two sets of one variant, or sets of different run ranges, stop the study
+    _copy_set(tiny, root / "again")
+    with pytest.raises(ValueError, match="two ablation sets of variant 'emi'"):
+        ablation.find_ablation_sets(moved)
+    shutil.rmtree(root / "again")
+    _copy_set(tiny, root / "sags", runs=[runs[0], runs[1] + 1], config_ablation={**record, "variant": "sags"})
+    with pytest.raises(ValueError, match="different run ranges"):
+        ablation.require_ablation_sets(moved)
 
 
 def test_bad_input_exits_2(tmp_path, capsys):

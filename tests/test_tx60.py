@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import h5py
 import mujoco
@@ -26,6 +30,14 @@ CLEAN = dataclasses.replace(
 @pytest.fixture(scope="module")
 def generator():
     return tx.Generator(CLEAN)
+
+
+def test_the_package_imports_no_mujoco_until_the_generator_is_used():
+    code = ("import sys; import generators.staubli_tx60 as tx; tx.PRESETS; tx.Config; a = 'mujoco' in sys.modules; "
+            "tx.Generator; print(a, 'mujoco' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    assert done.stdout.split() == ["False", "True"]
 
 
 def test_opw_ik_reproduces_mujoco_forward_kinematics():

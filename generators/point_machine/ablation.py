@@ -5,6 +5,11 @@ and one artefact off differs from the original only by that artefact. A set is t
 records of a dataset, made by :func:`dtsim.dataset.generate` with ``runs=(start, stop)`` (each run keeps its seed,
 shard and split), into ``<out_root>/<variant>_off-<start>-<stop>``; a finished set is reused.
 
+A set says what it is in its own config (``ablation``, :class:`~generators.point_machine.config.AblationConfig`,
+stored in its manifest): its variant, the artefacts it switched off, its source dataset and how many of the
+source's test records it covers; its manifest's ``runs`` is the range. Readers find and check sets by that record,
+never by the folder name.
+
 Example:
     python -m generators ablation data/point_machine --variants emi,sags,all --max-runs 150 \
         --out data/point_machine_ablation --workers 2
@@ -13,6 +18,7 @@ Example:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -22,6 +28,7 @@ import numpy as np
 from dtsim import config as cfg
 from dtsim.errors import UsageError
 from dtsim.shards import MANIFEST, load_manifest, shard_paths
+from generators.point_machine.config import AblationConfig
 
 #: The six switchable artefacts of the paper's Table 3 (``ArtefactConfig`` flags).
 ARTEFACTS = ("emi", "sags", "vibration", "temperature", "supply", "sensor")
@@ -31,20 +38,19 @@ TABLE11_ARTEFACTS = ("emi", "sags", "vibration", "temperature")
 VARIANTS = (*ARTEFACTS, "four", "all")
 
 
-def overrides(variant: str) -> list[str]:
-    """``--set`` assignments of a variant: ``all`` switches the six artefacts off, ``four`` the paper's four, else one.
+def switched_off(variant: str) -> tuple[str, ...]:
+    """The artefacts a variant switches off: ``all`` the six, ``four`` the paper's four, else the one it names.
 
     Raises:
         UsageError: an unknown variant.
     """
     if variant not in VARIANTS:
         raise UsageError(f"unknown ablation variant {variant!r} (known: {', '.join(VARIANTS)})")
-    names = {"all": ARTEFACTS, "four": TABLE11_ARTEFACTS}.get(variant, (variant,))
-    return [f"artefacts.{a}=false" for a in names]
+    return {"all": ARTEFACTS, "four": TABLE11_ARTEFACTS}.get(variant, (variant,))
 
 
 def set_name(variant: str, runs: tuple[int, int]) -> str:
-    """Folder (and dataset) name of a set: ``<variant>_off-<start>-<stop>`` (training finds the sets by it)."""
+    """Folder (and dataset) name of a set: ``<variant>_off-<start>-<stop>``."""
     return f"{variant}_off-{runs[0]}-{runs[1]}"
 
 
@@ -104,20 +110,24 @@ def make_ablation_sets(dataset_dir: Path, variants: list[str] | tuple[str, ...],
     from dtsim.registry import load_system
     from generators import REGISTRY
 
-    assignments = {v: overrides(v) for v in variants}
+    off = {v: switched_off(v) for v in variants}
     if not (Path(dataset_dir) / MANIFEST).is_file():
         raise UsageError(f"{dataset_dir} is not a dataset (no {MANIFEST}; run `make datasets` first)")
     manifest = load_manifest(Path(dataset_dir))
     system = load_system(REGISTRY, manifest["system"])
     original = cfg.from_dict(system.Config, manifest["config"])
-    if not hasattr(original, "artefacts"):
+    if not hasattr(original, "ablation"):
         raise UsageError(f"{dataset_dir}: system {manifest['system']!r} has no artefacts to switch off")
+    if original.ablation.variant:
+        raise UsageError(f"{dataset_dir} is itself an ablation set ({original.ablation.variant}); give its source")
     runs = test_run_range(Path(dataset_dir), max_runs)
     root_seed = int(manifest["root_seed"])
     folders = []
     for variant in variants:
         name = set_name(variant, runs)
-        config = cfg.with_overrides(original, [*assignments[variant], f"dataset_name={name}"])
+        record = AblationConfig(variant=variant, off=off[variant], source=manifest["dataset"], max_runs=max_runs)
+        switches = dataclasses.replace(original.artefacts, **dict.fromkeys(off[variant], False))
+        config = dataclasses.replace(original, dataset_name=name, artefacts=switches, ablation=record)
         folder = Path(out_root) / name
         if not _finished(folder, cfg.to_dict(config), root_seed, runs):
             folder = generate(REGISTRY, manifest["system"], config, Path(out_root), root_seed=root_seed,

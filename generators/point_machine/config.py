@@ -188,6 +188,40 @@ class ArtefactConfig:
                                    sensor=False)
 
 
+#: The artefact switches of :class:`ArtefactConfig` (its boolean fields), in the order of its fields.
+ARTEFACT_SWITCHES = tuple(f.name for f in dataclasses.fields(ArtefactConfig) if isinstance(f.default, bool))
+
+
+@dataclass(frozen=True)
+class AblationConfig:
+    """What an artefact-ablation set is, for whoever reads it (empty in a dataset that is not one).
+
+    An ablation set (``generators.point_machine.ablation``) is the test records of a source dataset regenerated with
+    the same root seed and some artefacts switched off; its manifest's ``runs`` is the run range it covers.
+
+    Attributes:
+        variant: the set's variant name ("" for a dataset that is not an ablation set).
+        off: the artefact switches (``artefacts.<name>``) the set turned off.
+        source: the dataset name of the source dataset.
+        max_runs: > 0: the set covers the first ``max_runs`` test records of the source; 0: all of them.
+    """
+
+    variant: str = ""
+    off: tuple[str, ...] = ()
+    source: str = ""
+    max_runs: int = 0
+
+    def __post_init__(self) -> None:
+        """Validate."""
+        if bool(self.variant) != bool(self.off) or bool(self.variant) != bool(self.source):
+            raise ValueError(f"ablation={self!r}: variant, off and source are all given (an ablation set) or none")
+        unknown = sorted(set(self.off) - set(ARTEFACT_SWITCHES))
+        if unknown:
+            raise ValueError(f"ablation.off names {unknown[0]!r}, not an artefact switch "
+                             f"({', '.join(ARTEFACT_SWITCHES)})")
+        check_range("ablation.max_runs", self.max_runs, 0, 10**9)
+
+
 @dataclass(frozen=True)
 class RobustnessConfig:
     """The paper's three anti-overfitting measures."""
@@ -292,6 +326,7 @@ class Config(Plant):
         split_policy: ``chronological`` (the paper: every test record after every training record) or
             ``stratified`` (by class).
         classes: how the fault classes modify the nominal machine (Table 2).
+        ablation: what this dataset is as an artefact-ablation set (empty when it is not one).
     """
 
     dataset_name: str = SYSTEM
@@ -300,6 +335,7 @@ class Config(Plant):
     split_fractions: tuple[float, float, float] = (0.70, 0.15, 0.15)
     split_policy: str = "chronological"
     classes: ClassConfig = field(default_factory=ClassConfig)
+    ablation: AblationConfig = field(default_factory=AblationConfig)
 
     def __post_init__(self) -> None:
         """Validate."""
@@ -313,6 +349,9 @@ class Config(Plant):
             raise ValueError(f"class_counts={self.class_counts!r} must be 5 non-negative counts, not all zero")
         check_range("runs_per_shard", self.runs_per_shard, 1, 100_000)
         check_fractions("split_fractions", self.split_fractions)
+        still_on = [name for name in self.ablation.off if getattr(self.artefacts, name)]
+        if still_on:
+            raise ValueError(f"ablation.off names artefacts.{still_on[0]}, which is on")
 
     @property
     def n_runs(self) -> int:

@@ -22,8 +22,7 @@ classification epochs (see ``PROFILES``) so ``all`` fits about an hour of one CP
 a few epochs and the 150-record ablation sets, for a first look in a few minutes.
 
 Examples:
-    python -m generators ablation data/point_machine --variants emi,sags,vibration,temperature,supply,sensor,four,all \
-        --max-runs 150 --out data/point_machine_ablation --workers 2
+    python -m generators ablation data/point_machine --max-runs 150 --out data/point_machine_ablation --workers 2
     python -m training.point_machine all --quick
     python -m training.point_machine all --reduced
     python -m training.point_machine classification --seeds 0 --max-epochs 5
@@ -49,7 +48,7 @@ from dtsim.errors import ValidationError
 from dtsim.manifest import check_study_dataset, check_study_output
 from training.pieces import is_current, resolve_device, set_threads, write_json
 from training.point_machine.ablation import check_ablation_inputs, run_ablation
-from training.point_machine.config import EXPERIMENTS, PROFILES, VARIANTS, Config
+from training.point_machine.config import EXPERIMENTS, PROFILES, Config
 from training.point_machine.degradation import run_degradation
 from training.point_machine.experiments import run_classification, run_cross, run_efficiency, run_reduced
 from training.point_machine.report import write_report
@@ -171,7 +170,8 @@ def _parser() -> argparse.ArgumentParser:
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None)
     parser.add_argument("--seeds", default=None, help="comma-separated, e.g. 0,1,2")
     parser.add_argument("--fractions", default=None, help="comma-separated, e.g. 1,0.5,0.25")
-    parser.add_argument("--ablation-variants", default=None, help=f"comma-separated from {','.join(VARIANTS)}")
+    parser.add_argument("--ablation-variants", default=None,
+                        help="comma-separated variant names, as the ablation sets name them (default: every set found)")
     parser.add_argument("--no-smote-deep", action="store_true", help="deep models train on the original curves")
     parser.add_argument("--device", default=None, help="auto (default: CUDA when available), cpu or cuda")
     parser.add_argument("--resume", action="store_true",

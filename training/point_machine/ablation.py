@@ -3,18 +3,20 @@
 The ablation test sets are made beforehand by the generators, never here (training does not run or configure a
 generator)::
 
-    python -m generators ablation DATA --variants emi,sags,... --max-runs N --out ROOT --workers W
+    python -m generators ablation DATA [--variants emi,sags,...] --max-runs N --out ROOT --workers W
 
-writes ``ROOT/<variant>_off-<start>-<stop>/``: the test records ``start <= run index < stop`` of ``DATA`` (its
-sorted test-split run indices, the first ``N`` when N > 0) regenerated with the same root seed and the variant's
-artefacts switched off. The generator draws every random number of a record whether or not an artefact is on, so
-each regenerated record is the same machine, class, fault, timing and noise minus those artefacts.
+Each set under ``ROOT`` is the test records of ``DATA`` (the first ``N`` when N > 0) regenerated with the same root
+seed and some artefacts switched off; the generator draws every random number of a record whether or not an
+artefact is on, so each regenerated record is the same machine, class, fault, timing and noise minus those
+artefacts. A set says what it is in its manifest: ``config["ablation"]`` holds its ``variant``, the artefacts it
+switched ``off``, its ``source`` dataset and the ``max_runs`` it was made with, and ``runs`` is the run range it
+covers. The study finds the sets of ``DATA`` by that record (any folder name) and learns variants, artefacts and
+range from it; it knows no variant, artefact or folder name of its own.
 
 What the study checks of each set, from its manifest and shards only: the same ``system`` and ``root_seed`` as
-``DATA``, ``runs == [start, stop]``, a config equal to ``DATA``'s except ``dataset_name`` and the artefact switches,
-and the same run indices and classes as ``DATA``'s test records. Which artefacts a set switched off is read from its
-manifest: the names of ``ARTEFACTS`` whose switch ``config["artefacts"][name]`` is true in ``DATA`` and false in the
-set (the only part of the generator's config schema the study knows).
+``DATA``, a config equal to ``DATA``'s except ``dataset_name``, the ablation record and the switches it names (each
+on in ``DATA`` and off in the set), one run range shared by every set, and the same run indices and classes as
+``DATA``'s test records in that range.
 """
 
 from __future__ import annotations
@@ -25,103 +27,129 @@ from typing import Any
 
 import numpy as np
 
+from dtsim.errors import ValidationError
 from dtsim.shards import MANIFEST, load_manifest
 from training.pieces import write_json
-from training.point_machine.config import ARTEFACTS, Config
-from training.point_machine.data import CurveSet, load_curves
+from training.point_machine.config import Config
+from training.point_machine.data import load_curves
 from training.point_machine.evaluate import evaluate_saved, mean_std
 from training.point_machine.store import dataset_info, log, stamp
 
 
-def ablation_runs(curves: CurveSet, max_runs: int) -> tuple[int, int]:
-    """(start, stop) run indices covering the test records (the first ``max_runs`` of them when > 0)."""
-    test = np.sort(curves.run_index[curves.split == "test"])
-    if max_runs > 0:
-        test = test[:max_runs]
-    return int(test[0]), int(test[-1]) + 1
+def generate_command(cfg: Config, variants: list[str] | tuple[str, ...] = ()) -> str:
+    """The ``python -m generators ablation`` command that makes the sets of ``variants`` (none named: all of them)."""
+    chosen = f" --variants {','.join(variants)}" if variants else ""
+    return (f"python -m generators ablation {cfg.data}{chosen} --max-runs {cfg.ablation_max_runs} "
+            f"--out {cfg.ablation_root} --workers {cfg.generator_workers}")
 
 
-def ablation_folder(cfg: Config, variant: str, runs: tuple[int, int]) -> Path:
-    """Where the generators' ablation command puts a set: ``<ablation_root>/<variant>_off-<start>-<stop>``."""
-    return Path(cfg.ablation_root) / f"{variant}_off-{runs[0]}-{runs[1]}"
+def ablation_record(manifest: dict[str, Any]) -> dict[str, Any]:
+    """The ablation record of a dataset's manifest (``config["ablation"]``); empty when it is not an ablation set."""
+    record = manifest.get("config", {}).get("ablation") or {}
+    return record if record.get("variant") else {}
 
 
-def generate_command(cfg: Config, variants: list[str]) -> str:
-    """The ``python -m generators ablation`` command that makes the ablation sets of ``variants``."""
-    return (f"python -m generators ablation {cfg.data} --variants {','.join(variants)} --max-runs "
-            f"{cfg.ablation_max_runs} --out {cfg.ablation_root} --workers {cfg.generator_workers}")
+def find_ablation_sets(cfg: Config) -> dict[str, Path]:
+    """Variant -> folder of every ablation set of ``cfg.data`` under ``cfg.ablation_root``, by the sets' own records.
+
+    Only sets made with ``cfg.ablation_max_runs`` count; sets of other source datasets or of another ``max_runs``
+    are left alone.
+
+    Raises:
+        ValueError: two sets of one variant.
+    """
+    source = load_manifest(Path(cfg.data)).get("dataset")
+    found: dict[str, Path] = {}
+    for path in sorted(Path(cfg.ablation_root).glob(f"*/{MANIFEST}")):
+        try:
+            record = ablation_record(load_manifest(path.parent))
+        except ValidationError:
+            continue
+        if record and record.get("source") == source and record.get("max_runs") == cfg.ablation_max_runs:
+            variant = record["variant"]
+            if variant in found:
+                raise ValueError(f"two ablation sets of variant {variant!r} for {cfg.data}: {found[variant]} and "
+                                 f"{path.parent}; remove one")
+            found[variant] = path.parent
+    return found
 
 
-def switched_off(original: dict[str, Any], made: dict[str, Any]) -> list[str]:
-    """Artefacts (``ARTEFACTS`` order) switched on in the ``original`` config and off in ``made``."""
-    before, after = original.get("artefacts", {}), made.get("artefacts", {})
-    return [name for name in ARTEFACTS if before.get(name) is True and after.get(name) is False]
-
-
-def _without_switches(config: dict[str, Any]) -> dict[str, Any]:
-    """A manifest config without ``dataset_name`` and the artefact switches (what an ablation set may change)."""
-    rest = {k: v for k, v in config.items() if k != "dataset_name"}
-    rest["artefacts"] = {k: v for k, v in config.get("artefacts", {}).items() if k not in ARTEFACTS}
+def _without(config: dict[str, Any], off: list[str]) -> dict[str, Any]:
+    """A manifest config without ``dataset_name``, the ablation record and the artefact switches ``off``."""
+    rest = {k: v for k, v in config.items() if k not in ("dataset_name", "ablation")}
+    rest["artefacts"] = {k: v for k, v in config.get("artefacts", {}).items() if k not in off}
     return rest
 
 
-def check_ablation_set(cfg: Config, folder: Path, runs: tuple[int, int]) -> list[str]:
-    """Check that ``folder`` is an ablation set of ``cfg.data`` over ``runs``; the artefacts it switched off.
+def check_ablation_set(cfg: Config, folder: Path) -> tuple[list[str], tuple[int, int]]:
+    """Check that ``folder`` is an ablation set of ``cfg.data``: (the artefacts it switched off, its run range).
 
     Raises:
-        ValueError: a different system, root seed, run range or config (beyond the artefact switches), or no
-            artefact switched off.
+        ValueError: a different system or root seed, no run range, a config that differs beyond the switches the
+            set names, or a named switch that is not on in ``cfg.data`` and off in the set.
     """
     original, made = load_manifest(Path(cfg.data)), load_manifest(folder)
+    record = ablation_record(made)
+    off = list(record.get("off", []))
     problems = [f"{key} {made.get(key)!r} != {original.get(key)!r}" for key in ("system", "root_seed")
                 if made.get(key) != original.get(key)]
-    if made.get("runs") != list(runs):
-        problems.append(f"runs {made.get('runs')} != {list(runs)}")
-    if _without_switches(made["config"]) != _without_switches(original["config"]):
+    runs = made.get("runs")
+    if not (isinstance(runs, list) and len(runs) == 2):
+        problems.append("no run range")
+    if _without(made["config"], off) != _without(original["config"], off):
         problems.append("config differs beyond the artefact switches")
-    off = switched_off(original["config"], made["config"])
-    if not off:
-        problems.append("no artefact switched off")
+    before, after = original["config"].get("artefacts", {}), made["config"].get("artefacts", {})
+    flipped = [name for name in off if before.get(name) is True and after.get(name) is False]
+    if not off or flipped != off:
+        problems.append(f"switches {off} not all on in the source and off in the set")
     if problems:
         raise ValueError(f"{folder} is not an ablation set of {cfg.data} ({'; '.join(problems)}): remove it and "
-                         f"run `{generate_command(cfg, [folder.name.split('_off-')[0]])}`")
-    return off
+                         f"run `{generate_command(cfg, [record.get('variant', '')])}`")
+    return off, (int(runs[0]), int(runs[1]))
 
 
-def require_ablation_sets(cfg: Config, runs: tuple[int, int]) -> dict[str, tuple[Path, list[str]]]:
-    """Every set of ``cfg.ablation_variants``, checked: variant -> (folder, artefacts switched off).
+def require_ablation_sets(cfg: Config) -> tuple[dict[str, tuple[Path, list[str]]], tuple[int, int]]:
+    """Every set the study evaluates, checked: (variant -> (folder, artefacts switched off), their run range).
+
+    The sets are ``cfg.ablation_variants``, or every set of ``cfg.data`` found when that is empty.
 
     Raises:
         ValueError: one line naming the ``python -m generators ablation`` command for the missing or unfinished
-            sets, or the first set that does not belong to ``cfg.data``.
+            sets, the first set that does not belong to ``cfg.data``, or sets of different run ranges.
     """
-    folders = {v: ablation_folder(cfg, v, runs) for v in cfg.ablation_variants}
-    missing = [v for v, f in folders.items()
-               if not (f / MANIFEST).exists() or not load_manifest(f).get("complete")]
-    if missing:
-        raise ValueError(f"ablation test sets missing under {cfg.ablation_root} ({', '.join(missing)}): run "
-                         f"`{generate_command(cfg, missing)}` first")
-    return {v: (f, check_ablation_set(cfg, f, runs)) for v, f in folders.items()}
+    found = find_ablation_sets(cfg)
+    wanted = cfg.ablation_variants or tuple(found)
+    missing = [v for v in wanted if v not in found or not load_manifest(found[v]).get("complete")]
+    if missing or not wanted:
+        named = f" ({', '.join(missing)})" if missing else ""
+        raise ValueError(f"ablation test sets of {cfg.data} missing under {cfg.ablation_root}{named}: run "
+                         f"`{generate_command(cfg, missing if cfg.ablation_variants else ())}` first")
+    sets, ranges = {}, set()
+    for variant in wanted:
+        off, runs = check_ablation_set(cfg, found[variant])
+        sets[variant] = (found[variant], off)
+        ranges.add(runs)
+    if len(ranges) > 1:
+        raise ValueError(f"the ablation sets of {cfg.data} under {cfg.ablation_root} cover different run ranges "
+                         f"{sorted(ranges)}: remove the stale ones and run `{generate_command(cfg, wanted)}`")
+    return sets, ranges.pop()
 
 
 def check_ablation_inputs(cfg: Config) -> None:
     """Before any training: raise ValueError (see ``require_ablation_sets``) unless every ablation set is ready."""
-    curves = load_curves(Path(cfg.data), cfg.cache_dir, cfg.n_samples)
-    require_ablation_sets(cfg, ablation_runs(curves, cfg.ablation_max_runs))
+    require_ablation_sets(cfg)
 
 
 def run_ablation(cfg: Config) -> dict[str, Any]:
     """Table 11: macro-F1 change of every 100 % model when one artefact (or several) is removed from the test set."""
+    sets, runs = require_ablation_sets(cfg)
     curves = load_curves(Path(cfg.data), cfg.cache_dir, cfg.n_samples)
-    runs = ablation_runs(curves, cfg.ablation_max_runs)
-    sets = require_ablation_sets(cfg, runs)
     in_range = (curves.run_index >= runs[0]) & (curves.run_index < runs[1]) & (curves.split == "test")
     baseline_set = curves.subset(in_range)
     result: dict[str, Any] = {"config": asdict(cfg), **stamp(cfg, "ablation"), "runs": list(runs),
                               "n_records": int(baseline_set.y.size),
                               "baseline": evaluate_saved(cfg, baseline_set), "variants": {}}
-    for variant in cfg.ablation_variants:
-        folder, off = sets[variant]
+    for variant, (folder, off) in sets.items():
         clean = load_curves(folder, cfg.cache_dir, cfg.n_samples)
         clean = clean.part("test")
         if not (np.array_equal(clean.run_index, baseline_set.run_index) and np.array_equal(clean.y, baseline_set.y)):

@@ -1,8 +1,7 @@
-"""Configuration of the point machine study: the experiments, the ablation variants, the profiles and ``Config``.
+"""Configuration of the point machine study: the experiments, the profiles and ``Config``.
 
-The study knows the generator's operational artefacts by name only (``ARTEFACTS``: the keys of the boolean switches
-under ``config["artefacts"]`` in a point machine manifest); which of them an ablation set switched off is read from
-that set's manifest (``training.point_machine.ablation``), never assumed from the variant's name.
+The study knows no ablation variant or artefact of the generator: each ablation set names its variant, the
+artefacts it switched off and its run range in its own manifest (``training.point_machine.ablation``).
 """
 
 from __future__ import annotations
@@ -11,11 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 EXPERIMENTS = ("classification", "cross", "ablation", "efficiency", "degradation", "reduced", "report")
-#: The six operational artefacts of the point machine generator (``docs/point_machine.md``), by switch name.
-ARTEFACTS = ("emi", "sags", "vibration", "temperature", "supply", "sensor")
-#: Ablation test sets the study asks for (Table 11 rows and ours): one artefact off each, then ``four`` (the
-#: paper's four rows together) and ``all`` (all six). The generators' ``ablation`` command makes them.
-VARIANTS = (*ARTEFACTS, "four", "all")
 #: Epoch limits of the profiles (classification; ``deg_*`` for degradation forecasting).
 PROFILES = {
     "paper": {"max_epochs": 150, "patience": 15, "deg_max_epochs": 150, "deg_patience": 15, "seeds": (0, 1, 2)},
@@ -35,10 +29,10 @@ class Config:
         data_degradation: degradation-sequence dataset (forecasting).
         out: results folder.
         cache: preprocessed-array cache folder ("" -> ``<out>/cache``).
-        ablation_root: parent folder of the ablation test sets (``<variant>_off-<start>-<stop>``), made beforehand
-            by ``python -m generators ablation``.
-        ablation_variants: the ablation sets evaluated (names from ``VARIANTS``).
-        ablation_max_runs: 0: every test record of ``data``; n: the first n test records.
+        ablation_root: parent folder of the ablation test sets, made beforehand by ``python -m generators ablation``
+            (found by the ablation record in their manifests, whatever their folder names).
+        ablation_variants: the variants evaluated, as the sets name them (empty: every set of ``data`` found).
+        ablation_max_runs: the sets made from every test record of ``data`` (0) or from the first n.
         generator_workers: ``--workers`` of the ``python -m generators ablation`` command the study suggests when a
             set is missing (the study itself never generates).
         profile: ``paper``, ``reduced`` or ``quick`` (``PROFILES``).
@@ -72,7 +66,7 @@ class Config:
     out: str = "results/point_machine"
     cache: str = ""
     ablation_root: str = "data/point_machine_ablation"
-    ablation_variants: tuple[str, ...] = VARIANTS
+    ablation_variants: tuple[str, ...] = ()
     ablation_max_runs: int = 0
     generator_workers: int = 2
     profile: str = "paper"
@@ -111,9 +105,8 @@ class Config:
             raise ValueError("seeds must name at least one seed")
         if not all(0 < f <= 1 for f in self.fractions) or 1.0 not in self.fractions:
             raise ValueError(f"fractions={self.fractions} must lie in (0, 1] and include 1.0")
-        unknown = set(self.ablation_variants) - set(VARIANTS)
-        if unknown:
-            raise ValueError(f"ablation_variants {sorted(unknown)} unknown; choose from {VARIANTS}")
+        if self.ablation_max_runs < 0:
+            raise ValueError(f"ablation_max_runs={self.ablation_max_runs} must be at least 0")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device={self.device!r} must be auto, cpu or cuda")
         if self.n_samples % 100:

@@ -16,7 +16,6 @@ import numpy as np
 
 from training.plots import confusion_matrix_png
 from training.point_machine import paper
-from training.point_machine.config import ARTEFACTS, VARIANTS
 from training.point_machine.figures import f1_volume_png
 
 LABELS = {"logreg": "LogReg", "svm": "SVM", "rf": "RF", "cnn": "1D-CNN", "lstm": "LSTM", "cnn_lstm": "CNN-LSTM",
@@ -125,6 +124,7 @@ def table10(cls: dict, cross: dict) -> str:
                   [["F1 (same-gen)"] + same, ["F1 (cross-gen)"] + other, ["Drop"] + drop])
 
 
+#: Row labels of the artefacts an ablation set names (its ``switched_off``), in the order of the rows.
 ARTEFACT_NAMES = {"emi": "EMI", "sags": "Voltage sags", "vibration": "Vibration", "temperature": "Temperature",
                   "supply": "Supply fluctuation", "sensor": "Sensor noise and quantisation"}
 
@@ -135,7 +135,14 @@ def _variant_label(variant: str, body: dict) -> tuple[str, str]:
     if len(off) == 1:
         return ARTEFACT_NAMES.get(off[0], off[0]), off[0]
     label = " + ".join(ARTEFACT_NAMES.get(a, a) for a in off)
-    return ("All artefacts (all six)" if set(off) == set(ARTEFACTS) else label), "all"
+    return ("All artefacts (all six)" if set(off) == set(ARTEFACT_NAMES) else label), "all"
+
+
+def _row_order(item: tuple[str, dict]) -> tuple[int, int]:
+    """Single artefacts first in ``ARTEFACT_NAMES`` order, then the combinations by how many they switch off."""
+    variant, body = item
+    off = body.get("switched_off") or [variant]
+    return len(off), list(ARTEFACT_NAMES).index(off[0]) if off[0] in ARTEFACT_NAMES else len(ARTEFACT_NAMES)
 
 
 def table11(abl: dict) -> str:
@@ -143,8 +150,7 @@ def table11(abl: dict) -> str:
     rows = [["None (baseline)"] + [fmt(abl["baseline"][m], "macro_f1") +
                                    (f" ({paper.TABLE5['macro_f1'][m]:.3f})" if m in DEEP else "")
                                    for m in CLASSIFIERS]]
-    order = {v: k for k, v in enumerate(VARIANTS)}
-    for variant, body in sorted(abl["variants"].items(), key=lambda kv: order.get(kv[0], len(order))):
+    for variant, body in sorted(abl["variants"].items(), key=_row_order):
         label, paper_row = _variant_label(variant, body)
         cells = []
         for m in CLASSIFIERS:
