@@ -113,7 +113,7 @@ def test_running_speed_reaches_the_back_emf_balance():
     kc = p[ph.P["kt"]] * (knee + rated) / rated
     i_hand = (t_motor + math.sqrt(t_motor**2 + 4.0 * kc * t_motor * knee)) / (2.0 * kc)
     for field in ("froehlich", "tanh"):
-        if field == "tanh":  # the curve of the model before issue 18 (knee 0) obeys the same two balances
+        if field == "tanh":  # the tanh curve (knee 0) obeys the same two balances
             mach.params[ph.P["knee_current_a"]] = 0.0
         cycle = simulator.simulate(cfg, [mach])[0]
         i, v = cycle.current[-1], cycle.speed[-1]
@@ -519,7 +519,7 @@ def test_dm_control_composition_steps_the_same_machines_bit_for_bit():
     np.testing.assert_array_equal(states[0], states[1])
 
 
-# ----------------------------------------------------------------------------------- integrators (issue 15)
+# ----------------------------------------------------------------------------------- ------- integrators
 
 
 def _degradation_machine(wear=0.6, run_index=5):
@@ -593,7 +593,7 @@ def test_detection_contact_stays_open_through_the_end_stop_rebound():
     # Hand calculation: the open circuit decays the current as exp(-t / 0.2 ms) from <= 20 A, so 3 ms after the
     # opening (>= 2.5 ms after the crossing) it is below 20 A * exp(-12.5) = 7e-5 A and, latched, stays there.
     assert np.abs(on[j + 3:n_on, 2]).max() < 7e-5
-    assert np.abs(off[j + 3:n_off, 2]).max() > 1.0  # unlatched (the model before issue 18): the rebound's pulse
+    assert np.abs(off[j + 3:n_off, 2]).max() > 1.0  # unlatched: the rebound's pulse
 
 
 def test_etd4_follows_the_end_stop_rebound_in_the_recording_tail():
@@ -643,7 +643,7 @@ def test_unknown_integrator_is_refused():
     with pytest.raises(ValueError, match="RK4 is unstable"):  # --set physics_dt_s=1e-3 alone keeps RK4
         dataclasses.replace(deg.TINY, physics_dt_s=1e-3)
     assert dataclasses.replace(deg.TINY, physics_dt_s=2.5e-4).stride == 4
-    # The current's stiffness bound (R + U / I_n) / L: 7,500 1/s, so RK4 stops at 2.6 / 7,500 s = 0.35 ms (issue 17).
+    # The current's stiffness bound (R + U / I_n) / L: 7,500 1/s, so RK4 stops at 2.6 / 7,500 s = 0.35 ms.
     with pytest.raises(ValueError, match="RK4 is unstable above 0.000347 s"):
         dataclasses.replace(deg.TINY, physics_dt_s=5e-4)
     for overrides in ({"physics_dt_s": 0.002, "record_rate_hz": 500.0}, {"motor": dataclasses.replace(

@@ -1,4 +1,4 @@
-"""Issue 15 (point-machine speed): the compiled post-processing equals the per-curve definitions, the integrators
+"""Point-machine speed: the compiled post-processing equals the per-curve definitions, the integrators
 are what the docs say, and the faster exponential kernel's pieces are exact where they must be."""
 
 from __future__ import annotations

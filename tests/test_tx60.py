@@ -125,7 +125,7 @@ def _reference(generator, run_index):
 
 
 def test_nominal_runs_trace_their_squares_without_saturating(generator):
-    """The done-when of issue 13 on a few runs: tool within max(1 mm, 2 % of the side), every drive below its torque."""
+    """On a few runs: tool within max(1 mm, 2 % of the side), every drive below its torque."""
     for run_index in (0, 49, 98, 147):
         params, q_ref, _, _ = generator.draw_run(run_rng(11, run_index), generator.classes[0])
         sensors, _ = generator.sim.simulate(q_ref, params, [])

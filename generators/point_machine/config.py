@@ -256,7 +256,7 @@ class Plant:
         period_days: days, operating period over which the records are spread.
         ambient_c: degC, (mean, seasonal amplitude, daily amplitude, noise std) of the ambient temperature.
         latch_contact: once the detection contact has opened it keeps the motor circuit open (a real contact does;
-            False: the model before issue 18, whose end-stop rebound re-energised the motor for a few ms).
+            False: an unlatched contact, whose end-stop rebound re-energises the motor for a few ms).
     """
 
     physics_dt_s: float = 1e-4

@@ -59,9 +59,9 @@ PARAMS = (
     "stop_stiffness", "stop_damping",  # end stops, N/m and N*s/m
     "speed_smoothing",  # m/s, regularises sgn(v) of the dissipative loads
     "has_vibration", "has_contact",  # 1 when the vibration / contact-resistance table is not all zeros
-    "latch_open",  # 1: once open, the detection contact keeps the motor circuit open (0: the model before issue 18)
+    "latch_open",  # 1: once open, the detection contact keeps the motor circuit open (0: unlatched)
     "frozen",  # 1: the machine's recording has ended; the callback skips it (its state is never read again)
-    "knee_current_a",  # series field: Froehlich's knee, A (0: the tanh curve of the model before issue 18)
+    "knee_current_a",  # series field: Froehlich's knee, A (0: the tanh curve)
     "brush_arc_v", "brush_lift_cos", "brush_phase_rad",  # C4 brush arcing off an out-of-round commutator (0: none)
 )
 P = {name: i for i, name in enumerate(PARAMS)}
@@ -129,7 +129,7 @@ def pack_userdata(params: np.ndarray, tables: np.ndarray, table_dt: float) -> np
 # puts its IR into each caller. Called, every RK4 stage of a cycle kernel went through rates -> machine_terms ->
 # terms_at as separate compiled functions, each taking its arrays member by member; inlined, the one-cycle kernels
 # run ~2.5x (RK4) and 1.5x (ETDRK4) faster with the same arithmetic. The steps themselves stay calls (inlining them
-# too bought nothing and cost 4-40 s of compilation). Issue 15, ``docs/point_machine_speed.md``.
+# too bought nothing and cost 4-40 s of compilation). See ``docs/point_machine_speed.md``.
 
 
 @njit(cache=True, inline="always")

@@ -29,7 +29,7 @@ MJCF = model_path("point_machine", "point_machine.xml")
 _SPACING_M = 0.05
 #: Distance in the userdata from a machine's ``power_off`` to its ``frozen`` flag.
 FROZEN_OFFSET = ph.P["frozen"] - ph.P["power_off"]
-#: Plausibility bounds of a recorded cycle (issue 17; a run outside them is marked unstable, arrays untouched).
+#: Plausibility bounds of a recorded cycle (a run outside them is marked unstable, arrays untouched).
 #: m: the end stops hold the rod within ~0.01 mm of [0, stroke] (5e9 N/m against < 30 kN); 1 mm is far outside.
 STROKE_MARGIN_M = 1e-3
 #: |rod speed| <= this factor x the nominal speed (stroke / 5 s; a C1 throw averages ~1x, its fastest part ~1.5x).

@@ -52,7 +52,7 @@ _LATCH_OPEN = ph.P["latch_open"]
 #: the moments of the power curve (P_std, Skew, Kurt), so the first 30 ms are stepped 4x finer (+2 % of the cost).
 SWITCH_ON_S = 0.03
 SWITCH_ON_SUBSTEPS = 4
-#: Without the latched contact (``latch_contact`` False, the model before issue 18), once the detection contact has
+#: Without the latched contact (``latch_contact`` False), once the detection contact has
 #: opened, the rod springs back off the end stop and can pass below the stroke again, where the model's motor
 #: equation switches back on for a few ms (a ~10 A pulse with the recorded voltage 0): a switch of the right-hand
 #: side at a point in time no fixed step meets; that recording tail is stepped this much finer (+18 % of the cost

@@ -47,7 +47,7 @@ from generators.point_machine.scenario import draw_machine
 from generators.point_machine.sensors import FULL_SCALE_A, measure
 
 REFERENCE = ("rk4", 1e-4)
-#: RK4 at 0.5 ms is not among them: the config refuses it since issue 17 (above 2.6 / 7,500 1/s = 0.35 ms).
+#: RK4 at 0.5 ms is not among them: the config refuses it (above 2.6 / 7,500 1/s = 0.35 ms).
 CANDIDATES = (("rk4", 5e-5), ("rk4", 1.0 / 3000.0), ("etd2", 1e-3), ("etd4", 1e-3), ("etd4", 5e-4))
 MODES = ("integration", "pre_adc", "pipeline")
 QUANTITIES = (*FEATURE_NAMES, "indicator")
