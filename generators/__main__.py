@@ -9,7 +9,7 @@ Examples:
         --set artefacts.emi=false --set dataset_name=emi_off --out data/point_machine_ablation
     python -m generators generate staubli_tx60 --preset paper --seed 0 --out /shared/data \
         --scheduler tcp://10.0.0.5:8786     # on a Dask cluster; /shared must be seen by every worker
-    python -m generators ablation data/point_machine --variants emi,sag,all --out data/point_machine_ablation
+    python -m generators ablation data/point_machine --variants emi,sags,all --out data/point_machine_ablation
         # the point machine's test records again, same seeds, each artefact switched off (paper Table 11)
 
 Bad input (unknown system or preset, out-of-range or non-finite value, bad seed or dataset name, unwritable output,
