@@ -6,23 +6,28 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import h5py
 import mujoco
 import numpy as np
 import pytest
 
-from dtsim.dataset import generate, make_run, run_splits, slots
+from dtsim.dataset import make_run, run_splits, slots
 from dtsim.errors import UsageError
 from dtsim.physics import dcmotor
 from dtsim.seeding import run_rng
-from dtsim.shards import iter_dataset, read_header, shard_paths
+from dtsim.shards import iter_dataset, load_manifest, read_header, shard_paths
 from generators import REGISTRY
 from generators import point_machine as pm
-from generators.point_machine import ablation, batch, config, convergence, simulator, stiff
+from generators.point_machine import ablation, batch, config, sequences, simulator, stiff
 from generators.point_machine import degradation as deg
 from generators.point_machine import physics as ph
 from generators.point_machine.features import FEATURE_NAMES, FEATURE_UNITS, detect_phases, features, smooth
+from generators.point_machine.lab import convergence
 from generators.point_machine.machine import build_machine
 from generators.point_machine.scenario import draw_artefacts, draw_machine
 from generators.point_machine.sensors import measure
@@ -108,7 +113,7 @@ def test_running_speed_reaches_the_back_emf_balance():
     kc = p[ph.P["kt"]] * (knee + rated) / rated
     i_hand = (t_motor + math.sqrt(t_motor**2 + 4.0 * kc * t_motor * knee)) / (2.0 * kc)
     for field in ("froehlich", "tanh"):
-        if field == "tanh":  # the curve of the model before issue 18 (knee 0) obeys the same two balances
+        if field == "tanh":  # the tanh curve (knee 0) obeys the same two balances
             mach.params[ph.P["knee_current_a"]] = 0.0
         cycle = simulator.simulate(cfg, [mach])[0]
         i, v = cycle.current[-1], cycle.speed[-1]
@@ -377,6 +382,18 @@ def test_degradation_model_xml_says_it_is_not_stepped_by_mujoco():
     assert mujoco.MjModel.from_xml_string(text).njnt == 1
 
 
+def test_the_registered_modules_import_no_mujoco_or_numba():
+    """``python -m generators list`` and the ablation parser read Config and PRESETS only: nothing heavy loads."""
+    names = [n for n, path in REGISTRY.items() if path.startswith("generators.point_machine")]
+    code = ("import sys; from dtsim.registry import load_system; from generators import REGISTRY; "
+            "import generators.point_machine.ablation; "
+            f"[load_system(REGISTRY, n).PRESETS for n in {names!r}]; "
+            "print(sorted(m for m in ('mujoco', 'numba') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    assert names and done.stdout.strip() == "[]"
+
+
 def test_extras_carry_names_and_units():
     gen = pm.Generator(config.TINY)
     spec = {e.name: e for e in gen.extras_spec}
@@ -390,10 +407,9 @@ def test_extras_carry_names_and_units():
 # ----------------------------------------------------------------------------------------------- ablation sets
 
 
-@pytest.fixture(scope="module")
-def tiny_curves(tmp_path_factory):
-    root = tmp_path_factory.mktemp("pm_ablation")
-    return generate(REGISTRY, "point_machine", config.TINY, root / "data", root_seed=5, workers=1, progress=False)
+@pytest.fixture
+def tiny_curves(tiny_datasets):
+    return tiny_datasets["point_machine"]
 
 
 def test_shards_name_the_features(tiny_curves):
@@ -403,13 +419,24 @@ def test_shards_name_the_features(tiny_curves):
     assert extras["phase_times_true"]["unit"] == "s"
 
 
-def test_overrides_of_the_variants():
-    assert ablation.overrides("emi") == ["artefacts.emi=false"]
-    assert ablation.overrides("four") == [f"artefacts.{a}=false" for a in ablation.TABLE11_ARTEFACTS]
-    assert len(ablation.overrides("all")) == 6 == len(ablation.ARTEFACTS)
-    assert set(ablation.ARTEFACTS) <= {f.name for f in dataclasses.fields(config.ArtefactConfig)}
+def test_variants_switch_off_their_artefacts():
+    assert ablation.switched_off("emi") == ("emi",)
+    assert ablation.switched_off("four") == ablation.TABLE11_ARTEFACTS
+    assert set(ablation.switched_off("all")) == set(config.ARTEFACT_SWITCHES)  # every switch the config has
     with pytest.raises(UsageError):
-        ablation.overrides("noise")
+        ablation.switched_off("noise")
+
+
+def test_the_ablation_record_must_match_the_switches():
+    record = config.AblationConfig(variant="emi", off=("emi",), source="point_machine")
+    off = dataclasses.replace(config.TINY.artefacts, emi=False)
+    assert dataclasses.replace(config.TINY, artefacts=off, ablation=record).ablation.off == ("emi",)
+    with pytest.raises(ValueError, match="artefacts.emi, which is on"):
+        dataclasses.replace(config.TINY, ablation=record)
+    with pytest.raises(ValueError, match="not an artefact switch"):
+        config.AblationConfig(variant="x", off=("adc_bits",), source="point_machine")
+    with pytest.raises(ValueError, match="all given"):
+        config.AblationConfig(variant="emi")
 
 
 def test_test_run_range_reads_the_test_masks(tiny_curves):
@@ -421,29 +448,34 @@ def test_test_run_range_reads_the_test_masks(tiny_curves):
     assert ablation.test_run_range(tiny_curves, 1) == (min(test), min(test) + 1)
 
 
-def test_ablation_set_differs_only_where_the_artefact_acted(tiny_curves, tmp_path):
+def test_ablation_set_differs_only_where_the_artefact_acted_and_says_what_it_is(tiny_curves, tmp_path):
     original = {r.run_index: r for r in iter_dataset(tiny_curves)}
-    (folder,) = ablation.make_ablation_sets(tiny_curves, ["vibration"], tmp_path, workers=1, progress=False)
+    (folder,) = ablation.make_ablation_sets(tiny_curves, ["supply"], tmp_path, workers=1, progress=False)
     start, stop = ablation.test_run_range(tiny_curves)
-    assert folder == tmp_path / f"vibration_off-{start}-{stop}"
+    manifest = load_manifest(folder)
+    assert manifest["runs"] == [start, stop]
+    assert manifest["config"]["ablation"] == {"variant": "supply", "off": ["supply"], "max_runs": 0,
+                                              "source": load_manifest(tiny_curves)["dataset"]}
     records = list(iter_dataset(folder))
     assert [r.run_index for r in records] == list(range(start, stop))
     touched = set()
     for rec in records:
         before = original[rec.run_index]
         assert rec.split == before.split and rec.params["artefacts"] == before.params["artefacts"]
-        if before.params["artefacts"]["vibrating"]:  # train vibration acts on ~15 % of the records only
+        if before.params["artefacts"]["remote"]:  # supply drift and spikes act on remote stations' records only
             assert not np.array_equal(rec.channels, before.channels)
             touched.add(rec.run_index)
         else:
             np.testing.assert_array_equal(rec.channels, before.channels)
             np.testing.assert_array_equal(rec.extras["features"], before.extras["features"])
-    assert 0 < len(touched) < len(records)  # seed 5: one record of each kind in the test split
+    assert 0 < len(touched) < len(records)  # seed 7: one record of each kind in the test split
     stamp = [p.stat().st_mtime_ns for p in shard_paths(folder)]
-    assert ablation.make_ablation_sets(tiny_curves, ["vibration"], tmp_path, workers=1, progress=False) == [folder]
+    assert ablation.make_ablation_sets(tiny_curves, ["supply"], tmp_path, workers=1, progress=False) == [folder]
     assert [p.stat().st_mtime_ns for p in shard_paths(folder)] == stamp  # a finished set is reused
+    with pytest.raises(UsageError, match="itself an ablation set"):
+        ablation.make_ablation_sets(folder, ["emi"], tmp_path, workers=1, progress=False)
     with pytest.raises(UsageError):
-        ablation.make_ablation_sets(tiny_curves, ["vibration", "bogus"], tmp_path, workers=1, progress=False)
+        ablation.make_ablation_sets(tiny_curves, ["supply", "bogus"], tmp_path, workers=1, progress=False)
     with pytest.raises(UsageError):
         ablation.make_ablation_sets(tmp_path / "missing", ["emi"], tmp_path, workers=1, progress=False)
 
@@ -456,8 +488,9 @@ def test_ablation_cli_glue(tiny_curves, tmp_path, capsys):
     args = parser.parse_args([str(tiny_curves), "--variants", "emi", "--max-runs", "1", "--out", str(tmp_path),
                               "--workers", "1", "--no-progress"])
     assert ablation.cli_main(args) == 0
-    start, _ = ablation.test_run_range(tiny_curves)
-    assert capsys.readouterr().out.strip() == str(tmp_path / f"emi_off-{start}-{start + 1}")
+    (folder,) = [Path(line) for line in capsys.readouterr().out.split()]
+    record = load_manifest(folder)["config"]["ablation"]
+    assert (record["variant"], record["max_runs"], load_manifest(folder)["n_runs"]) == ("emi", 1, 1)
     with pytest.raises(UsageError):
         ablation.cli_main(parser.parse_args([str(tiny_curves), "--variants", ",", "--out", str(tmp_path)]))
 
@@ -486,7 +519,7 @@ def test_dm_control_composition_steps_the_same_machines_bit_for_bit():
     np.testing.assert_array_equal(states[0], states[1])
 
 
-# ----------------------------------------------------------------------------------- integrators (issue 15)
+# ----------------------------------------------------------------------------------- ------- integrators
 
 
 def _degradation_machine(wear=0.6, run_index=5):
@@ -560,7 +593,7 @@ def test_detection_contact_stays_open_through_the_end_stop_rebound():
     # Hand calculation: the open circuit decays the current as exp(-t / 0.2 ms) from <= 20 A, so 3 ms after the
     # opening (>= 2.5 ms after the crossing) it is below 20 A * exp(-12.5) = 7e-5 A and, latched, stays there.
     assert np.abs(on[j + 3:n_on, 2]).max() < 7e-5
-    assert np.abs(off[j + 3:n_off, 2]).max() > 1.0  # unlatched (the model before issue 18): the rebound's pulse
+    assert np.abs(off[j + 3:n_off, 2]).max() > 1.0  # unlatched: the rebound's pulse
 
 
 def test_etd4_follows_the_end_stop_rebound_in_the_recording_tail():
@@ -610,7 +643,7 @@ def test_unknown_integrator_is_refused():
     with pytest.raises(ValueError, match="RK4 is unstable"):  # --set physics_dt_s=1e-3 alone keeps RK4
         dataclasses.replace(deg.TINY, physics_dt_s=1e-3)
     assert dataclasses.replace(deg.TINY, physics_dt_s=2.5e-4).stride == 4
-    # The current's stiffness bound (R + U / I_n) / L: 7,500 1/s, so RK4 stops at 2.6 / 7,500 s = 0.35 ms (issue 17).
+    # The current's stiffness bound (R + U / I_n) / L: 7,500 1/s, so RK4 stops at 2.6 / 7,500 s = 0.35 ms.
     with pytest.raises(ValueError, match="RK4 is unstable above 0.000347 s"):
         dataclasses.replace(deg.TINY, physics_dt_s=5e-4)
     for overrides in ({"physics_dt_s": 0.002, "record_rate_hz": 500.0}, {"motor": dataclasses.replace(
@@ -640,7 +673,7 @@ def test_batched_post_processing_equals_the_per_curve_definitions():
     cfg = deg.PAPER
     rng = run_rng(11, 0)
     machine = draw_machine(rng, cfg)
-    drawn = [deg.draw_cycle(rng, cfg, machine, 3e4 * k, 0.25 * k) for k in range(5)]
+    drawn = [sequences.draw_cycle(rng, cfg, machine, 3e4 * k, 0.25 * k) for k in range(5)]
     cycles = simulator.simulate_native(cfg, [m for m, _, _ in drawn])
     draws = [d for _, d, _ in drawn]
     r = np.random.default_rng(1)

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import h5py
 import mujoco
@@ -16,7 +20,7 @@ from dtsim.seeding import run_rng
 from dtsim.shards import iter_dataset, validate_dataset, validate_shard
 from generators import REGISTRY
 from generators import staubli_tx60 as tx
-from generators.staubli_tx60.figure import tool_path
+from generators.staubli_tx60.lab.figure import tool_path
 
 CLEAN = dataclasses.replace(
     tx.TINY, randomisation=dataclasses.replace(tx.TINY.randomisation, noise_q_rad=(0.0, 0.0), noise_ee_m=(0.0, 0.0))
@@ -26,6 +30,14 @@ CLEAN = dataclasses.replace(
 @pytest.fixture(scope="module")
 def generator():
     return tx.Generator(CLEAN)
+
+
+def test_the_package_imports_no_mujoco_until_the_generator_is_used():
+    code = ("import sys; import generators.staubli_tx60 as tx; tx.PRESETS; tx.Config; a = 'mujoco' in sys.modules; "
+            "tx.Generator; print(a, 'mujoco' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    assert done.stdout.split() == ["False", "True"]
 
 
 def test_opw_ik_reproduces_mujoco_forward_kinematics():
@@ -113,7 +125,7 @@ def _reference(generator, run_index):
 
 
 def test_nominal_runs_trace_their_squares_without_saturating(generator):
-    """The done-when of issue 13 on a few runs: tool within max(1 mm, 2 % of the side), every drive below its torque."""
+    """On a few runs: tool within max(1 mm, 2 % of the side), every drive below its torque."""
     for run_index in (0, 49, 98, 147):
         params, q_ref, _, _ = generator.draw_run(run_rng(11, run_index), generator.classes[0])
         sensors, _ = generator.sim.simulate(q_ref, params, [])
