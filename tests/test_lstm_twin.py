@@ -3,25 +3,47 @@ metrics, the two experiments end to end through the CLI."""
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
-import subprocess
+import runpy
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from torch.optim.optimizer import register_optimizer_step_post_hook
 
 from dtsim.shards import ShardHeader, sha256_file, shard_paths, validate_dataset, write_shard
 from dtsim.system import Channel, ClassInfo, Extra, Run
-from training import pieces
 from training.lstm_twin import cli, data, detection, models, rpu
 from training.lstm_twin.config import Config
 from training.lstm_twin.train import train_twin
 
-REPO = Path(__file__).resolve().parent.parent
 DT = 0.1
 INPUTS = [f"{kind}_{k}" for kind in ("position", "voltage", "temperature") for k in range(1, 7)]
+
+
+class Cut(RuntimeError):
+    """The training was cut (a test's optimiser-step hook)."""
+
+
+@contextlib.contextmanager
+def cut_after(n_steps: int):
+    """Raise :class:`Cut` from the ``n_steps``-th optimiser step (a global torch hook): a training cut mid-epoch."""
+    seen = [0]
+
+    def hook(optimiser, args, kwargs):
+        seen[0] += 1
+        if seen[0] >= n_steps:
+            raise Cut(f"cut after {n_steps} optimiser steps")
+
+    handle = register_optimizer_step_post_hook(hook)
+    try:
+        yield
+    finally:
+        handle.remove()
 
 
 # ------------------------------------------------------------------------------------------- tiny datasets
@@ -31,6 +53,10 @@ def _channels() -> list[Channel]:
     units = {"position": "servo units (0-1000)", "voltage": "mV", "temperature": "degC"}
     extra = [Channel("temperature_true_6", "degC", "unquantised", "model", "temperature_true")]
     return extra + [Channel(n, units[n.split("_")[0]], n, "model", n.split("_")[0]) for n in INPUTS]
+
+
+#: The channel records of ``INPUTS`` as a shard header holds them (name, unit, ..., group).
+INPUT_CHANNELS = [dataclasses.asdict(c) for c in _channels() if c.name in INPUTS]
 
 
 def _session(rng: np.random.Generator, n: int, offset: float = 0.0, faults: list[tuple[int, int]] = ()) -> tuple:
@@ -361,9 +387,9 @@ def test_anchored_twin_is_shift_invariant_in_temperature_and_absolute_one_is_not
     same window 5 degC warmer (every temperature shifted, standardised units) gives predictions shifted by exactly
     that, and RPU's overwrite of t-10 moves the anchor; the paper's absolute regression has no such property."""
     torch.manual_seed(0)
-    anchored = models.make_model(Config(hidden=8, layers=2), INPUTS).eval()
+    anchored = models.make_model(Config(hidden=8, layers=2), INPUT_CHANNELS).eval()
     assert anchored.target_column == 17 and anchored.relative_columns == list(range(12, 18))
-    absolute = models.make_model(Config(hidden=8, layers=2, relative_temperatures=False), INPUTS).eval()
+    absolute = models.make_model(Config(hidden=8, layers=2, relative_temperatures=False), INPUT_CHANNELS).eval()
     assert absolute.target_column is None
     x = torch.randn(4, 30, 18)
     warmer = x.clone()
@@ -486,12 +512,11 @@ def test_twin_training_interrupted_mid_epoch_resumes_to_bit_equal_weights(study,
     train_runs = [r for r in runs if r.split == "train"]
     scaler = data.Standardiser.fit(train_runs)
     sets = [data.WindowSet(rs, scaler, column, cfg) for rs in (train_runs, [r for r in runs if r.split == "valid"])]
-    reference, ref_info = train_twin(cfg, *sets, INPUTS, "ref", progress=False)
+    reference, ref_info = train_twin(cfg, *sets, INPUT_CHANNELS, "ref", progress=False)
     state, key = tmp_path / "train_state.pt", {"k": 1}
-    pieces.interrupt_after(len(sets[0]) // 64 + 3)  # three batches into the second epoch
-    with pytest.raises(pieces.Interrupted):
-        train_twin(cfg, *sets, INPUTS, "cut", progress=False, state_path=state, key=key)
-    resumed, info = train_twin(cfg, *sets, INPUTS, "resumed", progress=False, state_path=state, resume=True,
+    with pytest.raises(Cut), cut_after(len(sets[0]) // 64 + 3):  # three batches into the second epoch
+        train_twin(cfg, *sets, INPUT_CHANNELS, "cut", progress=False, state_path=state, key=key)
+    resumed, info = train_twin(cfg, *sets, INPUT_CHANNELS, "resumed", progress=False, state_path=state, resume=True,
                                key=key)
     assert info["resumed_from"] == 1 and info["history"]["valid_loss"] == ref_info["history"]["valid_loss"]
     for (name, a), b in zip(reference.state_dict().items(), resumed.state_dict().values(), strict=True):
@@ -537,10 +562,13 @@ def test_sim_experiment_on_the_registered_armpi_fpv_tiny_preset(tiny_datasets, t
     assert (tmp_path / "sim" / "fault_event.png").exists()
 
 
-def test_python_dash_m_entry_point_prints_the_study_help():
-    out = subprocess.run([sys.executable, "-m", "training.lstm_twin", "--help"], cwd=REPO, capture_output=True,
-                         text=True, check=True).stdout
-    assert "Recursive Prediction Update" in out and "--from-checkpoint" in out and "--experiment" in out
+def test_python_dash_m_entry_point_prints_the_study_help(capsys, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["python -m training.lstm_twin", "--help"])
+    with pytest.raises(SystemExit) as exit_:
+        runpy.run_module("training.lstm_twin", run_name="__main__")
+    out = capsys.readouterr().out
+    assert exit_.value.code == 0 and "Recursive Prediction Update" in out
+    assert "--from-checkpoint" in out and "--experiment" in out
 
 
 def test_real_trained_folds_do_not_key_on_the_simulated_dataset_and_fine_tunes_do(tmp_path):

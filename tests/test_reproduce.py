@@ -1,40 +1,62 @@
-"""make reproduce's driver: pieces run only when missing or stale, a second call rewrites the same report, QUICK
-never writes under reports/, failures are reported, summary.json has a row per headline number."""
+"""make reproduce's driver over the study table: every study meets the contract, pieces run only when missing or
+stale, a second call rewrites the same report, QUICK never writes under reports/, failures are reported, a study
+added to the table is reported without report code naming it."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
 
-from training import reproduce, summary
-from training.report_md import write_report
-from training.reproduce import Piece, run_pieces
+from generators import REGISTRY
+from training import reproduce, studies, summary
+from training.report_md import _datasets_table, write_report
+from training.reproduce import run_pieces
+from training.studies import STUDIES, Piece, check_study, load_study
 
 
-def _tx60_piece(data, name="tx60_gru_run", extra=()) -> Piece:
-    return Piece(name, "tx60", "tiny TX60", "training.gru_classifier",
+@pytest.mark.parametrize("name", list(STUDIES))
+def test_every_study_meets_the_contract_and_reads_registered_systems(name):
+    study = load_study(name)
+    assert check_study(name, study) == []
+    for folder, system in study.datasets.items():  # a system's dataset folders are named after it
+        assert system in REGISTRY and (folder == system or folder.startswith(system + "_")), (folder, system)
+
+
+def test_check_study_names_what_breaks_the_contract():
+    study = load_study("lstm_twin")
+    assert check_study("lstm_twin", object()) == ["lstm_twin: STUDY is a object, not a Study"]
+    assert "other: name is 'lstm_twin', not its table key" in check_study("other", study)
+    orphan = dataclasses.replace(study, piece_of=lambda r: "lstm_twin_nothing")
+    assert any("belongs to no piece" in p for p in check_study("lstm_twin", orphan))
+    foreign = dataclasses.replace(study, pieces=(Piece("tx_sim", "tx", "x", ()),))
+    assert any("does not carry the study's name" in p for p in check_study("lstm_twin", foreign))
+
+
+def _piece(data, extra=()) -> Piece:
+    return Piece("gru_classifier_gru_run", "gru_classifier", "tiny TX60",
                  ("--data", str(data), "--model", "gru", "--split", "run", "--max-epochs", "1", *extra), (),
-                 "tx60", "training.gru_classifier:plan")
+                 "training.gru_classifier.classifier:plan")
 
 
 def test_second_call_runs_nothing_and_rewrites_the_same_report(tiny_datasets, tmp_path):
     data = tiny_datasets["staubli_tx60"]
-    root, piece = tmp_path / "reports", _tx60_piece(data)
+    root, piece = tmp_path / "reports", _piece(data)
     first = run_pieces([piece], root, quick=False)
-    assert first["tx60_gru_run"]["returncode"] == 0
+    assert first[piece.name]["returncode"] == 0
     report = write_report(root, data.parent, False, [piece]).read_text()
     summary_json = (root / "summary.json").read_text()
-    assert "| tx60_gru_run | done | cpu:" in report
+    assert f"| {piece.name} | done | cpu:" in report and "## Study gru_classifier" in report
     assert run_pieces([piece], root, quick=False) == {}  # up to date: nothing runs
     assert write_report(root, data.parent, False, [piece]).read_text() == report
     assert (root / "summary.json").read_text() == summary_json
-    rows = [r for r in json.loads(summary_json) if r["study"] == "tx60" and r["experiment"] == "run_split"
-            and r["model"] == "gru"]
-    assert {r["metric"] for r in rows} == set(summary.TX60_METRICS)
-    assert all(r["settings"] == "reduced" and r["ours"] is not None and r["wall_s"] > 0 for r in rows)
+    metrics = json.loads((root / "gru_classifier" / "gru-run-split" / "metrics.json").read_text())
+    rows = [r for r in json.loads(summary_json) if load_study(r["study"]).piece_of(r) == piece.name]
+    assert rows and all(r["ours"] == metrics["metrics"][r["metric"]] and r["settings"] == "reduced"
+                        and r["wall_s"] > 0 for r in rows)
     # A changed config (here the patience) makes the piece stale: it would run again.
-    assert not reproduce.piece_status(_tx60_piece(data, extra=("--patience", "3")), root, False)[0]
+    assert not studies.piece_status(_piece(data, ("--patience", "3")), root, False)[0]
 
 
 def test_failed_piece_is_reported_and_quick_labels_every_table(tmp_path):
@@ -42,67 +64,79 @@ def test_failed_piece_is_reported_and_quick_labels_every_table(tmp_path):
     (data / "tiny").mkdir(parents=True)
     (data / "tiny" / "manifest.json").write_text(json.dumps(
         {"system": "staubli_tx60", "n_runs": 49, "n_shards": 4, "root_seed": 7, "complete": True}))
-    boom = Piece("boom", "tx60", "a piece that fails", "dtsim.cluster", ("compare",), (), "boom")
+    boom = Piece("boom_piece", "boom", "a piece whose module does not exist", ())
     records = run_pieces([boom], root, quick=True)
-    assert records["boom"]["returncode"] == 2  # argparse: compare needs two folders
+    assert records["boom_piece"]["returncode"] == 1  # python -m training.boom: no such module
     report = write_report(root, data, quick=True, pieces=[boom]).read_text()
-    assert report.startswith("# QUICK run") and "**FAILED** (exit 2" in report and "logs/boom.log" in report
+    assert report.startswith("# QUICK run") and "**FAILED** (exit 1" in report and "logs/boom_piece.log" in report
     assert "| `" + str(data / "tiny") + "` | staubli_tx60 | 49 | 4 |" in report
     lines = report.splitlines()
     headers = [lines[i - 1] for i in range(1, len(lines)) if set(lines[i]) <= set("|-") and lines[i].startswith("|-")]
     assert headers and all(h.startswith("| QUICK") for h in headers)
     rows = json.loads((root / "summary.json").read_text())
-    assert all(r["ours"] is None for r in rows)
-    assert {r["model"] for r in rows if r["settings"] != "not run"} == {"lr_rpu_baseline"}  # a published figure
-    assert all(r["settings"] == "reference" for r in rows if r["model"] == "lr_rpu_baseline")
-    assert {r["study"] for r in rows} == {"tx60", "armpi_twin", "point_machine"}
-    gru = {r["metric"]: r["paper"] for r in rows if r["study"] == "tx60" and r["experiment"] == "window_split"
-           and r["model"] == "gru"}
-    assert gru["accuracy"] == 0.8735 and gru["macro_f1"] == 0.8685  # Table 2 of the TX60 paper
+    assert {r["study"] for r in rows} == set(STUDIES) and all(r["ours"] is None for r in rows)
+    kept = [r for r in rows if r["settings"] != "not run"]
+    assert kept and all(r["settings"] == "reference" and r["paper"] is not None for r in kept)  # published figures
 
 
-def test_quick_never_writes_under_reports(capsys):
+def test_quick_never_writes_under_reports_and_unknown_pieces_exit_2(capsys):
     assert reproduce.main(["--quick", "--root", str(reproduce.PUBLISHED / "x"), "--report-only"]) == 2
     assert "never writes under" in capsys.readouterr().err
+    assert reproduce.main(["--pieces", "nope", "--list"]) == 2
     with pytest.raises(ValueError):
-        reproduce.select("nope")
-    assert [p.name for p in reproduce.select("tx60")][:2] == ["tx60_gru_window", "tx60_gru_run"]
+        studies.select("nope")
+    assert studies.select("gru_classifier") == list(load_study("gru_classifier").pieces)
+    assert [p.name for p in studies.select("gru_classifier_gru_window,lstm_twin_sim")] == [
+        "gru_classifier_gru_window", "gru_classifier_gru_window_all", "lstm_twin_sim", "lstm_twin_sim_stall"]
 
 
 def test_report_lists_datasets_but_not_hidden_copies(tmp_path):
     """A generation's temporary folder or an old copy kept during a move (hidden names) is not a dataset."""
-    from training import report_md
-
     manifest = {"system": "point_machine", "n_runs": 3, "n_shards": 1, "root_seed": 0, "complete": True}
     for folder in ("point_machine", ".old/point_machine", "point_machine_ablation/all_off"):
         (tmp_path / folder).mkdir(parents=True)
         (tmp_path / folder / "manifest.json").write_text(json.dumps(manifest))
-    table = report_md._datasets_table(tmp_path, "")
+    table = _datasets_table(tmp_path, "")
     assert f"`{tmp_path / 'point_machine'}`" in table and f"`{tmp_path / 'point_machine_ablation/all_off'}`" in table
     assert ".old" not in table
 
 
-def test_piece_wall_time_comes_from_the_studys_wall_times_file_when_its_metrics_have_none(tmp_path):
+def test_piece_wall_time_comes_from_a_wall_times_file_when_its_metrics_have_none(tmp_path):
     (tmp_path / "degradation.json").write_text(json.dumps({"piece": {}}))
     (tmp_path / "classification.json").write_text(json.dumps({"wall_s": 5.0}))
     (tmp_path / "wall_times.json").write_text(json.dumps({"degradation": 444.5, "classification": 9.0}))
-    assert reproduce.metrics_of(tmp_path / "degradation.json")["wall_s"] == 444.5
-    assert reproduce.metrics_of(tmp_path / "classification.json")["wall_s"] == 5.0  # its own record wins
+    assert studies.metrics_of(tmp_path / "degradation.json")["wall_s"] == 444.5
+    assert studies.metrics_of(tmp_path / "classification.json")["wall_s"] == 5.0  # its own record wins
     (tmp_path / "wall_times.json").unlink()
-    assert "wall_s" not in reproduce.metrics_of(tmp_path / "degradation.json")
-    assert reproduce.metrics_of(tmp_path / "missing.json") is None
+    assert "wall_s" not in studies.metrics_of(tmp_path / "degradation.json")
+    assert studies.metrics_of(tmp_path / "missing.json") is None
 
 
-def test_every_summary_row_belongs_to_exactly_one_piece_and_stale_pieces_mark_their_rows(tmp_path, monkeypatch):
-    rows = summary.write_summary_json(tmp_path / "s.json", tmp_path / "tx60", tmp_path / "armpi", tmp_path / "pm")
-    for r in rows:  # from empty folders: every row, none with a number
-        owners = [p.name for p in reproduce.PIECES if reproduce.holds_row(p, r)]
-        assert len(owners) == 1, (r["study"], r["experiment"], r["model"], owners)
-    gru_all = next(p for p in reproduce.PIECES if p.name == "tx60_gru_window_all")
-    assert reproduce.holds_row(gru_all, {"study": "tx60", "experiment": "window_split_all_inputs", "model": "gru"})
-    assert not reproduce.holds_row(gru_all, {"study": "tx60", "experiment": "window_split", "model": "gru"})
-    finished = [{**rows[0], "ours": 0.5, "settings": "paper"}, {**rows[1], "ours": None}]
-    monkeypatch.setattr(summary, "tx60_rows", lambda folder: [dict(r) for r in finished])
-    marked = summary.write_summary_json(tmp_path / "s.json", tmp_path, tmp_path, tmp_path, lambda r: True)
-    assert marked[0]["settings"] == "stale" and marked[1]["settings"] == "not run"
+def _toy_study(finished: bool) -> studies.Study:
+    """A study that is in no table: one piece, two rows (one finished when ``finished``), its own report."""
+
+    def rows(folder):
+        return [summary.row("toy", "exp", "m", "f1", 0.5 if finished else None, None, 0.9, "paper"),
+                summary.row("toy", "exp", "m", "recall", paper=0.8)]
+
+    def report(folder):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "toy.md").write_text("# Toy results\n\n![curve](curve.png)\n")
+        return folder / "toy.md"
+
+    return studies.Study("toy", "a toy", {"toy": "toy"}, (Piece("toy_exp", "toy", "toy", ()),), rows,
+                         lambda r: "toy_exp", report, lambda r: r["metric"] == "f1", "Toy: a note.")
+
+
+def test_a_study_outside_the_report_code_gets_its_rows_headline_and_section(tmp_path):
+    report = write_report(tmp_path, tmp_path / "data", False, [], [_toy_study(True)]).read_text()
+    assert "| toy | exp | m | f1 | 0.500 | 0.900 | paper |" in report and "| recall |" not in report
+    assert "2 rows in summary.json, 1 not run yet. Toy: a note." in report
+    assert "## Study toy" in report and "### Toy results" in report and "](toy/curve.png)" in report
+
+
+def test_stale_pieces_mark_their_finished_rows(tmp_path):
+    toy = _toy_study(True)
+    marked = summary.write_summary_json(tmp_path / "s.json", tmp_path, [toy], lambda r: toy.piece_of(r) == "toy_exp")
+    assert [r["settings"] for r in marked] == ["stale", "not run"]
     assert json.loads((tmp_path / "s.json").read_text())[0]["settings"] == "stale"

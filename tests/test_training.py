@@ -3,14 +3,39 @@ metrics are recomputed from its checkpoint."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import runpy
+import sys
 
 import numpy as np
 import pytest
 import torch
+from torch.optim.optimizer import register_optimizer_step_post_hook
 
-from training import gru_classifier as gc
-from training import pieces
+from dtsim.shards import read_header, shard_paths
+from training.gru_classifier import classifier as gc
+
+
+class Cut(RuntimeError):
+    """The training was cut (a test's optimiser-step hook)."""
+
+
+@contextlib.contextmanager
+def cut_after(n_steps: int):
+    """Raise :class:`Cut` from the ``n_steps``-th optimiser step (a global torch hook): a training cut mid-epoch."""
+    seen = [0]
+
+    def hook(optimiser, args, kwargs):
+        seen[0] += 1
+        if seen[0] >= n_steps:
+            raise Cut(f"cut after {n_steps} optimiser steps")
+
+    handle = register_optimizer_step_post_hook(hook)
+    try:
+        yield
+    finally:
+        handle.remove()
 
 
 def test_windows_keep_only_80_percent_pure_windows():
@@ -79,7 +104,7 @@ def test_classifier_trains_a_few_steps_and_writes_its_results(tiny_datasets, tmp
     assert set(metrics["per_joint_accuracy"]) >= {"all", "nominal", "joint_1"} and metrics["piece"]["config_hash"]
     assert metrics["device"]["type"] == "cpu" and metrics["wall_s"] >= metrics["train_seconds"] > 0
     checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
-    assert checkpoint["inputs"] == ["q_1", "q_2", "q_3", "q_4", "q_5", "q_6", "ee_x", "ee_y", "ee_z"]
+    assert checkpoint["inputs"] == read_header(shard_paths(data)[0])["default_inputs"]
     assert set(checkpoint["dataset_sha256"]) == {p.name for p in data.glob("shard_*.h5")}
     _check_metrics_against_checkpoint(data, metrics, checkpoint)
 
@@ -133,8 +158,7 @@ def test_training_interrupted_mid_epoch_resumes_to_bit_equal_weights(tmp_path):
     reference, ref_history, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False)
     state, key = tmp_path / "train_state.pt", {"config_hash": "x"}
     per_epoch = -(-sets["train"][0].shape[0] // cfg.batch_size)
-    pieces.interrupt_after(per_epoch + 2)  # two batches into the second epoch
-    with pytest.raises(pieces.Interrupted):
+    with pytest.raises(Cut), cut_after(per_epoch + 2):  # two batches into the second epoch
         gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, key=key)
     assert torch.load(state, weights_only=False)["result"]["epochs_run"] == 1
     resumed, history, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state,
@@ -168,7 +192,16 @@ def test_training_on_cuda_learns_and_records_the_device(tiny_datasets, tmp_path)
 
 def test_inputs_all_adds_the_torques_and_joint_velocities(tiny_datasets):
     windows, header = gc.load_windows(gc.Config(data=str(tiny_datasets["staubli_tx60"]), inputs="all"))
-    extra = header["inputs"][len(header["default_inputs"]):]
-    assert header["inputs"][:len(header["default_inputs"])] == header["default_inputs"]
-    assert {"tau_1", "tau_6"} <= set(extra) and all(c.startswith(gc.EXTRA_INPUTS) for c in extra)
+    n_default = len(header["default_inputs"])
+    assert header["inputs"][:n_default] == header["default_inputs"]
+    units = {c["name"]: c["unit"] for c in header["channels"]}
+    added = [c for c in header["channel_names"] if units[c] in ("N*m", "rad/s")]  # every torque and joint velocity
+    assert added and header["inputs"][n_default:] == added  # in the shards' column order
     assert windows.x.shape[2] == len(header["inputs"])
+
+
+def test_python_dash_m_entry_point_prints_the_study_help(capsys, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["python -m training.gru_classifier", "--help"])
+    with pytest.raises(SystemExit) as exit_:
+        runpy.run_module("training.gru_classifier", run_name="__main__")
+    assert exit_.value.code == 0 and "--inputs" in capsys.readouterr().out

@@ -7,8 +7,7 @@ stopped and ends with the same weights as an uninterrupted one (on the same devi
 writes a small metrics JSON carrying its :func:`piece_key` (the study's config hash and the sha256 of every dataset
 manifest it read); :func:`is_current` tells ``make reproduce`` whether a piece is missing or stale.
 
-Used by ``training.gru_classifier``, ``training.lstm_twin`` and ``training.point_machine``; nothing here is
-specific to one study.
+Used by every study of ``training.studies.STUDIES``; nothing here is specific to one study.
 """
 
 from __future__ import annotations
@@ -173,30 +172,6 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)  # noqa: NPY002
     random.seed(seed)
-
-
-# ------------------------------------------------------------------------------------------ interruption
-
-
-class Interrupted(RuntimeError):
-    """Raised by :func:`batch_done` when a test asked for an interruption after some batches."""
-
-
-_interrupt = {"after": None, "seen": 0}
-
-
-def interrupt_after(n_batches: int | None) -> None:
-    """Make the n-th following :func:`batch_done` raise :class:`Interrupted` (tests; None switches it off)."""
-    _interrupt.update(after=n_batches, seen=0)
-
-
-def batch_done() -> None:
-    """Called by every study after each training batch; raises where a test injected an interruption."""
-    if _interrupt["after"] is not None:
-        _interrupt["seen"] += 1
-        if _interrupt["seen"] >= _interrupt["after"]:
-            _interrupt.update(after=None, seen=0)
-            raise Interrupted("training interrupted (injected)")
 
 
 # --------------------------------------------------------------------------------------------- training

@@ -1,8 +1,9 @@
 """``REPORT.md`` and ``summary.json`` of ``make reproduce``, from the files its pieces wrote.
 
 Every number comes from a piece's metrics file (``summary.json`` rows: ``training.summary``); the papers' numbers
-come from the study modules. Nothing here depends on the time it runs, so rewriting the report from the same files
-gives the same bytes.
+come from the study packages. The report iterates ``training.studies.STUDIES``: each study gives its rows, which of
+them are headline numbers, and its own Markdown report. Nothing here depends on the time it runs, so rewriting the
+report from the same files gives the same bytes.
 """
 
 from __future__ import annotations
@@ -11,18 +12,12 @@ import os
 import platform
 import re
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 from training import summary
-from training.reproduce import QUICK_LABEL, REPO, Piece, _json, holds_row, piece_status
+from training.studies import Piece, Study, all_studies, piece_status, planned, read_json
 
-HEADLINE = {"tx60": ("accuracy", "macro_f1"), "armpi_twin": ("f1",), "point_machine": ("accuracy", "macro_f1")}
-HEADLINE_EXPERIMENTS = {"armpi_twin": ("sim_eq1", "real_eq1", "real_motor6"),
-                        "point_machine": ("table5_classification",)}
-HEADLINE_MODELS = {"armpi_twin": ("no_rpu", "rpu_paper", "rpu_cumulative", "rise_threshold",
-                                  "rpu_paper_real_trained", "rpu_paper_sim_trained", "rise_threshold_real_trained",
-                                  "lr_rpu_baseline")}
+QUICK_LABEL = "**QUICK**"
 
 
 def _fmt(value: Any, spec: str = ".3f") -> str:
@@ -39,14 +34,12 @@ def _minutes(seconds: float | None) -> str:
     return "–" if seconds is None else f"{seconds / 60:.1f} min"
 
 
-def headline(rows: list[dict[str, Any]], q: str) -> str:
-    """The headline table: the main metrics of every study, ours beside the paper's."""
+def headline(rows: list[dict[str, Any]], studies: list[Study], q: str) -> str:
+    """The headline table: the main metrics of every study (``Study.headline``), ours beside the paper's."""
+    by_name = {s.name: s for s in studies}
     out = []
     for r in rows:
-        wanted = HEADLINE_EXPERIMENTS.get(r["study"])
-        models = HEADLINE_MODELS.get(r["study"])
-        if r["metric"] in HEADLINE[r["study"]] and (wanted is None or r["experiment"] in wanted) and (
-                models is None or r["model"] in models):
+        if by_name[r["study"]].headline(r):
             ours = _fmt(r["ours"]) + (f" ± {_fmt(r['ours_std'])}" if r["ours_std"] is not None else "")
             out.append([r["study"], r["experiment"], r["model"], r["metric"], ours, _fmt(r["paper"]), r["settings"]])
     return _table([f"{q}study", "experiment", "model", "metric", "ours", "paper", "settings"], out)
@@ -56,9 +49,9 @@ def pieces_table(pieces: list[Piece], statuses: dict[str, tuple[bool, list[dict[
                  q: str) -> tuple[str, float]:
     """Status, device and wall time of every piece (from its metrics files; failures from the last call's log).
 
-    ``statuses``: piece name -> :func:`training.reproduce.piece_status`.
+    ``statuses``: piece name -> :func:`training.studies.piece_status`.
     """
-    records = _json(root / "logs" / "pieces.json") or {}
+    records = read_json(root / "logs" / "pieces.json") or {}
     rows, total = [], 0.0
     for p in pieces:
         current, found = statuses[p.name]
@@ -83,19 +76,9 @@ def _in_progress(piece: Piece, root: Path, quick: bool) -> str | None:
     import torch
 
     from training import pieces
-    from training.reproduce import module_args
 
-    if not piece.plan:
-        return None
-    module, _, function = piece.plan.partition(":")
-    try:
-        import importlib
-
-        planned = getattr(importlib.import_module(module), function)(module_args(piece, root, quick))
-    except (ValueError, OSError, SystemExit):
-        return None
-    for path, _ in planned:
-        state = (Path(path) if Path(path).is_absolute() else REPO / path).parent / pieces.STATE_FILE
+    for path, _ in planned(piece, root, quick) or []:
+        state = path.parent / pieces.STATE_FILE
         if state.exists():
             try:
                 epochs = torch.load(state, map_location="cpu", weights_only=False)["result"]["epochs_run"]
@@ -113,7 +96,7 @@ def _datasets_table(data: Path, q: str) -> str:
     if not folders:
         rows.append([f"no dataset under `{data}` (make datasets)", "", "", "", "", ""])
     for folder in folders:
-        manifest = _json(folder / "manifest.json")
+        manifest = read_json(folder / "manifest.json")
         if manifest is None:
             rows.append([f"`{folder}`", "unreadable manifest", "", "", "", ""])
             continue
@@ -158,31 +141,27 @@ def _embed(report: Path, root: Path, quick: bool) -> str:
     return text
 
 
-def _study_reports(root: Path) -> dict[str, Path]:
-    """Each study's own report, rewritten from its files first (the TX60 summary, the point machine report)."""
-    from training.gru_classifier import write_summary as tx60_summary
+def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece], studies: list[Study] | None = None
+                 ) -> Path:
+    """Write ``root/REPORT.md`` and ``root/summary.json`` from the files under ``root`` and ``data``.
 
-    if any((root / "tx60").glob("*/metrics.json")):
-        tx60_summary(root / "tx60")
-    pm = root / "point_machine"
-    if (pm / "classification.json").exists() or (pm / "degradation.json").exists():
-        from training.point_machine.report import write_report as pm_report
-
-        pm_report(SimpleNamespace(out=str(pm)))
-    return {"tx60": root / "tx60" / "summary.md", "armpi_twin": root / "armpi_twin" / "summary.md",
-            "point_machine": pm / "report.md"}
-
-
-def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece]) -> Path:
-    """Write ``root/REPORT.md`` and ``root/summary.json`` from the files under ``root`` and ``data``."""
+    Args:
+        root: the results root (each study's files under ``root/<study name>``).
+        data: the datasets folder, for the datasets table.
+        quick: label every table QUICK.
+        pieces: the pieces of the pieces table.
+        studies: the studies reported (default: every study of ``training.studies.STUDIES``).
+    """
     from dtsim import versions
 
+    studies = all_studies() if studies is None else studies
     q = "QUICK " if quick else ""
     label = f"{QUICK_LABEL} " if quick else ""
     statuses = {p.name: piece_status(p, root, quick) for p in pieces}
-    stale = [p for p in pieces if not statuses[p.name][0] and statuses[p.name][1]]
-    rows = summary.write_summary_json(root / "summary.json", root / "tx60", root / "armpi_twin",
-                                      root / "point_machine", lambda r: any(holds_row(p, r) for p in stale))
+    stale = {p.name for p in pieces if not statuses[p.name][0] and statuses[p.name][1]}
+    by_name = {s.name: s for s in studies}
+    rows = summary.write_summary_json(root / "summary.json", root, studies,
+                                      lambda r: by_name[r["study"]].piece_of(r) in stale)
     git = versions.git_state()
     lines = [f"# {'QUICK run: ' if quick else ''}dtsim: every study, ours beside the papers", ""]
     if quick:
@@ -198,18 +177,18 @@ def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece]) -> Pa
               "headline number, one row "
               "each, is in [summary.json](summary.json).", ""]
     not_run = sum(r["settings"] == "not run" for r in rows)
-    lines += [f"## {label}Headline", "", headline(rows, q), "",
-              f"{len(rows)} rows in summary.json, {not_run} not run yet. TX60: the paper split windows at random "
-              "(our `window_split`); `run_split` keeps every window of a run on one side (unseen trajectories), "
-              "its paper column repeats the paper's figure for reference.", ""]
+    lines += [f"## {label}Headline", "", headline(rows, studies, q), "",
+              " ".join([f"{len(rows)} rows in summary.json, {not_run} not run yet.", *(s.note for s in studies if
+                                                                                       s.note)]), ""]
     table, total = pieces_table(pieces, statuses, root, quick, q)
     lines += [f"## {label}Pieces: status, device and wall time", "", table, "",
               f"Total wall time of the finished pieces: {total / 3600:.2f} h.", ""]
     lines += [f"## {label}Datasets", "", _datasets_table(data, q), "",
               f"## {label}Versions", "", _table([f"{q}package", "version"], _versions()), ""]
-    for study, report in _study_reports(root).items():
-        lines += [f"## {label}Study {study}", ""]
-        lines += [_embed(report, root, quick), ""] if report.exists() else [f"No report yet (`{study}`).", ""]
+    for study in studies:
+        report = study.report(root / study.name)
+        lines += [f"## {label}Study {study.name}", ""]
+        lines += [_embed(report, root, quick), ""] if report.exists() else [f"No report yet (`{study.name}`).", ""]
     path = root / "REPORT.md"
     path.write_text("\n".join(lines))
     return path

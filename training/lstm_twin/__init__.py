@@ -13,11 +13,10 @@ degree, as in the paper); a step is a fault when its residual exceeds it. Detect
 Modules: ``config`` (Config, the paper's values), ``data`` (runs, standardiser, windows), ``models`` (LSTMTwin,
 checkpoints), ``train``, ``rpu`` (model-agnostic windows, threshold, RPU detection), ``detection`` (metrics, the
 model-free floor), ``evaluate``
-(residuals, detection, scores), ``sim`` and ``real`` (the two experiments), ``report`` (figures, summary.md),
-``cli`` (``main``; ``python -m training.lstm_twin``).
+(residuals, detection, scores), ``sim`` and ``real`` (the experiments), ``report`` (figures, summary.md),
+``cli`` (``main``, ``run``; ``python -m training.lstm_twin``) and ``study`` (its entry in ``training.studies.STUDIES``).
 """
 
-from training.lstm_twin.cli import main, run
 from training.lstm_twin.config import LINEAR_RPU_REFERENCE, PAPER_RPU, Config
 from training.lstm_twin.data import RunSeries, Standardiser, WindowSet, fault_events, load_runs
 from training.lstm_twin.evaluate import detect, regression_metrics, residuals, score
@@ -28,6 +27,6 @@ from training.lstm_twin.train import train_twin
 
 __all__ = [
     "LINEAR_RPU_REFERENCE", "PAPER_RPU", "Config", "LSTMTwin", "RunSeries", "Standardiser", "WindowSet", "detect",
-    "fault_events", "load_checkpoint", "load_runs", "main", "make_model", "predictor", "regression_metrics",
-    "residuals", "run", "run_real", "run_sim", "score", "train_twin",
+    "fault_events", "load_checkpoint", "load_runs", "make_model", "predictor", "regression_metrics",
+    "residuals", "run_real", "run_sim", "score", "train_twin",
 ]

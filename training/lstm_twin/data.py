@@ -77,7 +77,8 @@ def load_runs(path: Path, inputs: list[str] | None = None) -> tuple[list[RunSeri
         inputs: channel names to use, in order; None: the header's ``default_inputs``.
 
     Returns:
-        (runs in run-index order, header with ``inputs`` added).
+        (runs in run-index order, header with ``inputs`` (names) and ``input_channels`` (their channel records,
+        with unit and group) added).
 
     Raises:
         ValueError: a channel of ``inputs`` is not in the dataset.
@@ -91,7 +92,8 @@ def load_runs(path: Path, inputs: list[str] | None = None) -> tuple[list[RunSeri
         r = dataset.read_run(k)
         runs.append(RunSeries(r.run_index, r.split, r.channels, r.step_class != 0,
                               fault_events(r.fault, r.step_class), r.params))
-    header = dict(dataset.header, inputs=dataset.channels)
+    records = {c["name"]: c for c in dataset.header["channels"]}
+    header = dict(dataset.header, inputs=dataset.channels, input_channels=[records[n] for n in dataset.channels])
     return runs, header
 
 

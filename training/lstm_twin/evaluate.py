@@ -14,7 +14,7 @@ from training.lstm_twin.config import Config
 from training.lstm_twin.data import RunSeries, Standardiser
 from training.lstm_twin.models import predictor
 
-#: Detection modes: (name, RPU on, RPU rule of ``rpu.detect_run``); issue 12's names.
+#: Detection modes: (name, RPU on, RPU rule of ``rpu.detect_run``).
 MODES = (("no_rpu", False, "paper"), ("rpu_paper", True, "paper"), ("rpu_cumulative", True, "cumulative"))
 #: The model-free floor any twin must beat: a threshold on the measured temperature rise (``detection.rise_alarms``).
 FLOOR = "rise_threshold"

@@ -61,19 +61,25 @@ class LSTMTwin(nn.Module):
         return self.head(y[:, -1]) + last[:, 0, self.target_column:self.target_column + 1]
 
 
-def anchor_columns(cfg: Config, inputs: list[str]) -> dict:
+def anchor_columns(cfg: Config, inputs: list[dict]) -> dict:
     """The anchoring arguments of :class:`LSTMTwin` for these input channels.
 
-    The target's column and every temperature column with ``cfg.relative_temperatures``; none without.
+    With ``cfg.relative_temperatures``: the target's column, and the columns of every input of the target's channel
+    group (``dtsim.system.Channel.group``; for the ArmPi the six servo temperatures); none without.
+
+    Args:
+        cfg: the configuration (``target``, ``relative_temperatures``).
+        inputs: the shard's channel records (at least ``name`` and ``group``) of the inputs, in column order.
     """
     if not cfg.relative_temperatures:
         return {"target_column": None, "relative_columns": []}
-    return {"target_column": inputs.index(cfg.target),
-            "relative_columns": [k for k, name in enumerate(inputs) if name.startswith("temperature_")]}
+    target = [c["name"] for c in inputs].index(cfg.target)
+    group = inputs[target]["group"]
+    return {"target_column": target, "relative_columns": [k for k, c in enumerate(inputs) if c["group"] == group]}
 
 
-def make_model(cfg: Config, inputs: list[str]) -> LSTMTwin:
-    """The twin with the configured sizes for these input channels."""
+def make_model(cfg: Config, inputs: list[dict]) -> LSTMTwin:
+    """The twin with the configured sizes for these input channels (their records: ``name``, ``group`` ...)."""
     return LSTMTwin(len(inputs), cfg.hidden, cfg.layers, cfg.dropout, cfg.pred_len, **anchor_columns(cfg, inputs))
 
 

@@ -123,7 +123,7 @@ def _fold(cfg: Config, data: RealData, k: int, held_out: list[int], rng: np.rand
         train = WindowSet(train_runs, scaler, data.column, cfg, cfg.subsample_limit, rng).to(device)
         valid = WindowSet(held, scaler, data.column, cfg, cfg.subsample_limit, rng).to(device)
         key = fold_key(cfg, k, finetune=start is not None)
-        model, info = train_twin(fold_cfg, train, valid, data.header["inputs"], f"real {name}", progress,
+        model, info = train_twin(fold_cfg, train, valid, data.header["input_channels"], f"real {name}", progress,
                                  state_path=fold_dir / pieces.STATE_FILE, resume=cfg.resume, key=key,
                                  init=None if start is None else start[0])
     threshold = threshold_of(model, held, scaler, data.column, cfg)

@@ -62,7 +62,7 @@ def _train_or_load(cfg: Config, experiment: str, sets: dict[str, list[RunSeries]
     def on_best(model: LSTMTwin, info: dict) -> None:
         save_checkpoint(ck_path, model, cfg, header, scaler, column, info, None, dataset_of(cfg, experiment))
 
-    model, info = train_twin(cfg, train, valid, header["inputs"], experiment, progress, on_best=on_best,
+    model, info = train_twin(cfg, train, valid, header["input_channels"], experiment, progress, on_best=on_best,
                              state_path=ck_path.with_name(pieces.STATE_FILE), resume=cfg.resume,
                              key=cfg.piece_key(experiment))
     return model, scaler, info

@@ -42,11 +42,10 @@ def _train_epoch(model: nn.Module, optimiser: torch.optim.Optimizer, train: Wind
         loss.backward()
         optimiser.step()
         total += loss.detach() * idx.numel()
-        pieces.batch_done()
     return float(total)
 
 
-def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, inputs: list[str], name: str, progress: bool = True,
+def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, inputs: list[dict], name: str, progress: bool = True,
                on_best: Callable[[nn.Module, dict], None] | None = None, state_path: Path | None = None,
                resume: bool = False, key: dict | None = None, init: dict | None = None) -> tuple[LSTMTwin, dict]:
     """Train with Adam/MSE and early stopping on the validation loss; the best weights are restored.
@@ -58,7 +57,8 @@ def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, inputs: list[str
         cfg: configuration (sizes, optimiser, epochs, patience, seed).
         train: training windows.
         valid: validation windows (early stopping).
-        inputs: the input channels, in column order (the anchoring of ``make_model`` needs their names).
+        inputs: the input channels' records (``name``, ``group`` ...: the header's ``input_channels``), in column
+            order (the anchoring of ``make_model`` needs their names and groups).
         name: label of the bars and log lines.
         progress: show a tqdm bar per epoch.
         on_best: optional callable(model, training_info) called after every improving epoch (checkpointing).

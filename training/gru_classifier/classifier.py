@@ -13,7 +13,8 @@ Split protocols (``--split``):
             the paper describes). Overlapping windows of one run then sit on both sides.
     both    run both and write a comparison; the gap measures how much overlapping windows inflate the score.
 
-``--inputs all`` adds the joint torques (tau_*) and joint velocities (qd_*) the shards hold to the paper's inputs.
+``--inputs all`` adds the channels of the shards' joint-torque and joint-velocity groups (``tau``, ``qd``) to the
+paper's inputs.
 ``--device auto|cpu|cuda`` trains on a GPU where there is one; ``--resume`` continues an interrupted training after
 its last finished epoch and skips a piece whose metrics.json is current (``training.pieces``, docs/training.md).
 
@@ -43,14 +44,13 @@ from dtsim.data import ShardDataset, window_labels
 from dtsim.manifest import check_study_dataset, check_study_output
 from dtsim.shards import load_manifest, read_header, shard_paths
 from training import pieces
+from training.gru_classifier.metrics import _grouped_accuracy, _location_accuracy, score_predictions, write_summary
+from training.gru_classifier.paper import PAPER
 from training.plots import confusion_matrix_png, training_curves_png
-from training.tx60_metrics import _grouped_accuracy, _location_accuracy, score_predictions, write_summary
 
-#: Channel prefixes ``--inputs all`` adds to the paper's inputs: joint torques and joint velocities (issue 13; the
-#: paper's section 5 names them as the signals that could separate adjacent onsets).
-EXTRA_INPUTS = ("tau_", "qd_")
-#: The paper's figures (Table 2 and section 5.4) for the report; the paper used stratified window splitting.
-PAPER = {"gru": {"accuracy": 0.8735, "macro_f1": 0.8685}, "lstm": {"accuracy": 0.9051, "macro_f1": None}}
+#: Channel groups (``dtsim.system.Channel.group``) ``--inputs all`` adds to the paper's inputs: joint torques and joint
+#: velocities (the paper's section 5 names them as the signals that could separate adjacent onsets).
+EXTRA_GROUPS = ("tau", "qd")
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,7 @@ def load_windows(cfg: Config) -> tuple[Windows, dict]:
     header = read_header(shard_paths(data)[0])
     inputs = list(header["default_inputs"])
     if cfg.inputs == "all":  # the paper's inputs, then the drive torques and joint velocities the shards also hold
-        inputs += [c for c in header["channel_names"] if c.startswith(EXTRA_INPUTS) and c not in inputs]
+        inputs += [c["name"] for c in header["channels"] if c["group"] in EXTRA_GROUPS and c["name"] not in inputs]
     dataset = ShardDataset(data, channels=inputs, window=cfg.window, stride=1, label="majority", purity=cfg.purity)
     x, y = dataset.arrays()
     runs = dataset.runs[dataset.index["run"]]
@@ -239,7 +239,6 @@ def train_model(cfg: Config, sets: dict[str, tuple[torch.Tensor, torch.Tensor]],
             with torch.no_grad():  # summed on the device: no host sync per batch
                 total += loss.detach() * idx.numel()
                 correct += (logits.argmax(dim=1) == yb).sum()
-            pieces.batch_done()
         return {"train_loss": float(total) / n, "train_accuracy": int(correct) / n}
 
     def validate() -> dict[str, float]:

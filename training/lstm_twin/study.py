@@ -1,0 +1,125 @@
+"""The LSTM twin as a study (``training.studies``): its pieces, summary rows and report section.
+
+Four pieces, one per ``--experiment`` (sim, sim_stall, real_eq1, real). Rows: the sample F1 and event recall of each
+detection mode of the simulated experiments (accuracy, precision and recall too for the paper's RPU, its section 5
+figures beside the experiments scored the paper's way), and per-run F1 and pooled event recall of every real-robot
+setting, with the public linear-regression RPU baseline as a reference row.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from training import summary
+from training.lstm_twin.config import EXPERIMENTS, LINEAR_RPU_REFERENCE, PAPER_RPU
+from training.studies import Piece, Study, read_json
+
+NAME = "lstm_twin"
+#: The experiments of the rows, in their order (``sim_eq1`` is the ``sim`` piece, ``real_motor6`` the ``real`` one).
+ROW_EXPERIMENTS = ("sim_eq1", "sim_stall", "real_eq1", "real_motor6")
+MODES = ("no_rpu", "rpu_paper", "rpu_cumulative", "rise_threshold")  # the last: the model-free floor
+#: Model and optimiser of the paper's Table 1: a run with these is reported as ``paper``.
+PAPER_SETTINGS = {"hidden": 256, "layers": 3, "dropout": 0.2, "learning_rate": 1e-4, "max_epochs": 100}
+#: Experiments scored the paper's way (Eq. 1 faults injected into a test set; the paper's own data were the real
+#: robot's): its published RPU figures are printed beside both.
+PAPER_PROTOCOL = ("sim_eq1", "real_eq1")
+#: Row experiment -> its folder under the twin's ``--out`` and its piece's ``--experiment`` (others: its own name).
+FOLDERS = {"sim_eq1": "sim", "real_motor6": "real"}
+#: Real-experiment settings (threshold source) -> the training-source suffix of the model name.
+REAL_SOURCES = {"held-out normal fold": "real_trained", "sim validation set": "sim_trained",
+                "real normal runs (all)": "sim_trained_real_threshold", "fine-tuned": "finetuned"}
+#: Mode names of metrics files written before the paper's rule existed.
+LEGACY_MODES = {"no_rpu": "plain", "rpu_cumulative": "rpu"}
+TITLES = {"sim": "simulated data", "sim_stall": "simulated base stall (the sim twin)",
+          "real_eq1": "real normal runs with Eq. 1 injected", "real": "real recordings"}
+
+
+def _mode(detection: dict, mode: str) -> dict | None:
+    return detection.get(mode) or detection.get(LEGACY_MODES.get(mode, ""))
+
+
+def _settings(m: dict) -> str:
+    return "reduced" if m.get("quick") else summary.settings_of(m.get("config", {}), PAPER_SETTINGS)
+
+
+def _sim_rows(m: dict | None, experiment: str) -> list[dict[str, Any]]:
+    rows = []
+    for mode in MODES:
+        for metric in ("f1", "event_recall", *(("accuracy", "precision", "recall") if mode == "rpu_paper" else ())):
+            paper = PAPER_RPU.get(metric) if (experiment in PAPER_PROTOCOL and mode == "rpu_paper") else None
+            det = None if m is None else _mode(m.get("detection", {}), mode)
+            if det is None:
+                rows.append(summary.row(NAME, experiment, mode, metric, paper=paper))
+                continue
+            value = det["events"]["event_recall"] if metric == "event_recall" else det["samples"][metric]
+            rows.append(summary.row(NAME, experiment, mode, metric, value, None, paper, _settings(m),
+                                    summary.device_text(m.get("device")), m.get("wall_s")))
+    return rows
+
+
+def _real_rows(m: dict | None) -> list[dict[str, Any]]:
+    """Per-run F1 (mean, std over the faulty runs) and pooled event recall of each real setting and mode."""
+    rows, settings = [], {}
+    for s in (m or {}).get("settings", []):
+        source = next((v for k, v in REAL_SOURCES.items() if s["threshold_source"].startswith(k)), None)
+        if source is not None:
+            settings[source] = s
+    for source in REAL_SOURCES.values():
+        for mode in MODES if source == "real_trained" else MODES[:-1]:
+            s = settings.get(source)
+            f1 = None if s is None else s["per_run_f1"].get(mode, s["per_run_f1"].get(LEGACY_MODES.get(mode, "")))
+            pooled = None if s is None else _mode(s["pooled"], mode)
+            common = {"settings": _settings(m), "device": summary.device_text(m.get("device")),
+                      "wall_s": m.get("wall_s")} if m else {}
+            rows.append(summary.row(NAME, "real_motor6", f"{mode}_{source}", "f1", None if f1 is None else
+                                    f1["f1_mean"], None if f1 is None else f1["f1_std"], None, **common))
+            rows.append(summary.row(NAME, "real_motor6", f"{mode}_{source}", "event_recall",
+                                    None if pooled is None else pooled["events"]["event_recall"], None, None,
+                                    **common))
+    return rows
+
+
+def rows(folder: Path) -> list[dict[str, Any]]:
+    """Rows from the experiments' ``<folder>/<experiment>/metrics.json`` (folder: the twin's ``--out``)."""
+    out = []
+    for experiment in ROW_EXPERIMENTS:
+        m = read_json(folder / FOLDERS.get(experiment, experiment) / "metrics.json")
+        out += _real_rows(m) if experiment == "real_motor6" else _sim_rows(m, experiment)
+    out.append(summary.row(NAME, "real_motor6", "lr_rpu_baseline", "f1", paper=LINEAR_RPU_REFERENCE["f1_mean"],
+                           settings="reference"))
+    return out
+
+
+def piece_of(r: dict[str, Any]) -> str:
+    """The piece of a row: the experiment whose folder its metrics file lies in."""
+    return f"{NAME}_{FOLDERS.get(r['experiment'], r['experiment'])}"
+
+
+def report(folder: Path) -> Path:
+    """``<folder>/summary.md``, as the study's last run wrote it."""
+    return folder / "summary.md"
+
+
+HEADLINE_MODELS = ("no_rpu", "rpu_paper", "rpu_cumulative", "rise_threshold", "rpu_paper_real_trained",
+                   "rpu_paper_sim_trained", "rise_threshold_real_trained", "lr_rpu_baseline")
+
+
+def headline(r: dict[str, Any]) -> bool:
+    """F1 of every detection mode on the experiments scored the paper's way and on the real faults."""
+    return r["metric"] == "f1" and r["experiment"] in ("sim_eq1", "real_eq1", "real_motor6") and (
+        r["model"] in HEADLINE_MODELS)
+
+
+STUDY = Study(
+    name=NAME,
+    title="ArmPi FPV LSTM twin with Recursive Prediction Update (Li, Hu and Zeng, section 5)",
+    datasets={"armpi_fpv": "armpi_fpv", "armpi_fpv_stall": "armpi_fpv", "armpi_real_eq1": "armpi_real",
+              "armpi_real": "armpi_real"},
+    pieces=tuple(Piece(f"{NAME}_{e}", NAME, f"ArmPi FPV twin: {TITLES[e]}", ("--experiment", e), ("--quick",),
+                       "training.lstm_twin.cli:plan") for e in EXPERIMENTS),
+    rows=rows,
+    piece_of=piece_of,
+    report=report,
+    headline=headline,
+)

@@ -1,0 +1,118 @@
+"""The point machine study as a study (``training.studies``): its pieces, summary rows and report section.
+
+Six pieces, one per experiment (``python -m training.point_machine <experiment>``). Rows: every number of the
+paper's Tables 5-8, 10 and 11 (Table 9 is a qualitative ranking, no numbers), the paper's beside ours.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from training import summary
+from training.point_machine import paper
+from training.point_machine.config import EXPERIMENTS as RUNS
+from training.studies import Piece, Study, read_json
+
+NAME = "point_machine"
+#: The experiments, in the order their pieces run (``report`` is no piece: the report section rewrites it).
+EXPERIMENTS = tuple(e for e in RUNS if e != "report")
+
+
+def _entry(entry: dict | None, key: str) -> tuple[float | None, float | None]:
+    if entry is None:
+        return None, None
+    stats = entry.get("summary", {}).get(key)
+    if stats is None:
+        return None, None
+    return stats["mean"], stats["std"] if stats.get("n", 1) > 1 else None
+
+
+def _number(value: Any) -> Any:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return value
+
+
+def rows(folder: Path) -> list[dict[str, Any]]:
+    """Rows of Tables 5-8, 10 and 11 from the experiment JSON files under ``folder`` (the study's ``--out``)."""
+    parts = {n: read_json(folder / f"{n}.json") for n in ("classification", "degradation", "efficiency", "reduced",
+                                                          "cross", "ablation")}
+    walls = read_json(folder / "wall_times.json") or {}
+    out: list[dict[str, Any]] = []
+
+    def add(part: str, experiment: str, model: str, metric: str, ours: tuple, ref: Any) -> None:
+        body = parts[part] or {}
+        profile = body.get("config", {}).get("profile", "paper")
+        out.append(summary.row(NAME, experiment, model, metric, ours[0], ours[1], _number(ref),
+                               "paper" if profile == "paper" else "reduced", summary.device_text(body.get("device")),
+                               walls.get(part)))
+
+    models = (parts["classification"] or {}).get("models", {})
+    for metric, values in paper.TABLE5.items():
+        for m, ref in values.items():
+            add("classification", "table5_classification", m, metric, _entry(models.get(m), metric), ref)
+    for metric, values in paper.TABLE6.items():
+        for m, ref in values.items():
+            add("degradation", "table6_degradation", m, metric,
+                _entry((parts["degradation"] or {}).get("models", {}).get(m), metric), ref)
+    eff = (parts["efficiency"] or {}).get("models", {})
+    for m in paper.MODELS:
+        e = eff.get(m)
+        add("efficiency", "table7_efficiency", m, "inference_ms",
+            (e["inference"]["median_ms"], None) if e else (None, None), paper.TABLE7["inference_ms"][m])
+        add("efficiency", "table7_efficiency", m, "size_mb", (e["size_mb"], None) if e else (None, None),
+            paper.TABLE7["size_mb"][m])
+        add("efficiency", "table7_efficiency", m, "train_s",
+            (e["train_seconds"]["mean"], None) if e else (None, None), paper.TABLE7["training"][m])
+    fractions = (parts["reduced"] or {}).get("fractions", {})
+    for fraction, values in paper.TABLE8.items():
+        models_f = fractions.get(str(fraction), {}).get("models", {})
+        for m, ref in values.items():
+            add("reduced", f"table8_reduced_{int(fraction * 100)}pct", m, "macro_f1",
+                _entry(models_f.get(m), "macro_f1"), ref)
+    cross = (parts["cross"] or {}).get("models", {})
+    for m, ref in paper.TABLE10["cross"].items():
+        add("cross", "table10_cross_generator", m, "macro_f1", _entry(cross.get(m), "macro_f1"), ref)
+    variants = (parts["ablation"] or {}).get("variants", {})
+    for variant, values in paper.TABLE11.items():
+        for m, ref in values.items():
+            d = variants.get(variant, {}).get("models", {}).get(m, {}).get("delta_macro_f1")
+            add("ablation", f"table11_ablation_{variant}", m, "delta_macro_f1",
+                (d["mean"], d["std"] if d["n"] > 1 else None) if d else (None, None), ref)
+    return out
+
+
+def piece_of(r: dict[str, Any]) -> str:
+    """The piece of a row: the experiment its table comes from (``table<N>_<experiment>...``)."""
+    return f"{NAME}_{r['experiment'].split('_')[1]}"
+
+
+def report(folder: Path) -> Path:
+    """``<folder>/report.md``, rewritten from the experiments' files when classification or degradation ran."""
+    if (folder / "classification.json").exists() or (folder / "degradation.json").exists():
+        from training.point_machine.report import write_report
+
+        write_report(SimpleNamespace(out=str(folder)))
+    return folder / "report.md"
+
+
+def headline(r: dict[str, Any]) -> bool:
+    """Accuracy and macro-F1 of the six classifiers (Table 5)."""
+    return r["metric"] in ("accuracy", "macro_f1") and r["experiment"] == "table5_classification"
+
+
+STUDY = Study(
+    name=NAME,
+    title="Railway point machine: classification, degradation forecast, efficiency (the paper's Tables 5-11)",
+    datasets={"point_machine": "point_machine", "point_machine_b": "point_machine",
+              "point_machine_degradation": "point_machine_degradation", "point_machine_ablation": "point_machine"},
+    pieces=tuple(Piece(f"{NAME}_{e}", NAME, f"Point machine: {e}", (e,), ("--quick",),
+                       "training.point_machine.__main__:plan") for e in EXPERIMENTS),
+    rows=rows,
+    piece_of=piece_of,
+    report=report,
+    headline=headline,
+)

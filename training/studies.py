@@ -1,0 +1,246 @@
+"""The study contract, the table of studies, and the state of their pieces.
+
+A *study* is a package ``training/<name>/`` whose ``study`` module defines ``STUDY``, a :class:`Study`: its name (the
+package's, and the prefix of its pieces, the ``study`` field of its summary rows and its folder under a results
+root), the datasets it reads, its pieces, how to read its summary rows from its output folder, and its section of
+the report. :data:`STUDIES` names every study by a string entry point (nothing is imported here), so
+``training.reproduce``, ``training.summary`` and ``training.report_md`` iterate the table and know no study by name.
+:func:`check_study` checks one entry against the contract; the tests run it over the whole table.
+
+A *piece* is one subprocess of a study, ``python -m training.<study> <args> --out <root>/<study> --resume``; it is
+up to date when every metrics file its study's ``plan`` names carries the planned piece key
+(``training.pieces.piece_key``).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+import json
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+
+#: Study name -> ``module:attribute`` of its :class:`Study`, in report order.
+STUDIES: dict[str, str] = {
+    "gru_classifier": "training.gru_classifier.study:STUDY",
+    "lstm_twin": "training.lstm_twin.study:STUDY",
+    "point_machine": "training.point_machine.study:STUDY",
+}
+
+#: The keys of a summary row, in their documented order (``training.summary.row``).
+ROW_KEYS = ("study", "experiment", "model", "metric", "ours", "ours_std", "paper", "settings", "device", "wall_s")
+
+Row = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Piece:
+    """One piece: a study module's command line (without ``python -m`` and ``--out``).
+
+    Attributes:
+        name: unique piece name, ``<study>_<what>`` (``--pieces`` selects by name, prefix or study).
+        study: the study's name; the piece runs ``python -m training.<study>`` writing under ``<root>/<study>``.
+        title: one line for the report.
+        args: its arguments for the full settings (the paper's, the module's defaults).
+        quick_args: added with ``--quick``.
+        plan: ``module:function`` returning [(metrics JSON path, key)] for an argument list; "" when the piece
+            cannot tell (it then always runs, and the module's own ``--resume`` skips what is done).
+    """
+
+    name: str
+    study: str
+    title: str
+    args: tuple[str, ...]
+    quick_args: tuple[str, ...] = ()
+    plan: str = ""
+
+    @property
+    def module(self) -> str:
+        """The module the piece runs: the study's package."""
+        return f"training.{self.study}"
+
+
+@dataclass(frozen=True)
+class Study:
+    """What ``make reproduce``, ``summary.json`` and ``REPORT.md`` need of a study.
+
+    Attributes:
+        name: the study's name: its package under ``training/``, its pieces' prefix, its rows' ``study`` field and
+            its folder under a results root.
+        title: one line naming the paper it reproduces.
+        datasets: dataset folder name under ``data/`` -> the registered system it comes from.
+        pieces: its pieces, in the order they run.
+        rows: output folder -> the study's summary rows (``training.summary.row``), one per headline number,
+            whether or not its piece ran yet (``ours`` None then).
+        piece_of: summary row -> the name of the piece whose metrics file it comes from.
+        report: output folder -> path of the study's own Markdown report, rewritten first from the files there
+            where the study can (the file may not exist).
+        headline: summary row -> whether it belongs in the report's headline table.
+        note: sentence printed under the headline table ("" for none).
+    """
+
+    name: str
+    title: str
+    datasets: Mapping[str, str]
+    pieces: tuple[Piece, ...]
+    rows: Callable[[Path], list[Row]]
+    piece_of: Callable[[Row], str]
+    report: Callable[[Path], Path]
+    headline: Callable[[Row], bool]
+    note: str = field(default="")
+
+
+@functools.cache
+def load_study(name: str) -> Study:
+    """The :class:`Study` registered under ``name`` (imports its ``study`` module).
+
+    Raises:
+        KeyError: ``name`` is not in :data:`STUDIES`.
+    """
+    module, _, attribute = STUDIES[name].partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+def all_studies() -> list[Study]:
+    """Every registered study, in table order."""
+    return [load_study(name) for name in STUDIES]
+
+
+def all_pieces() -> list[Piece]:
+    """Every piece of every study, in table order."""
+    return [p for s in all_studies() for p in s.pieces]
+
+
+def select(spec: str | None) -> list[Piece]:
+    """The pieces named, prefixed or studied by a comma-separated spec; every piece for None.
+
+    Raises:
+        ValueError: an item that matches no piece.
+    """
+    every = all_pieces()
+    if spec is None:
+        return every
+    chosen: list[Piece] = []
+    for item in spec.split(","):
+        match = [p for p in every if p.name == item or p.name.startswith(item + "_") or p.study == item]
+        if not match:
+            raise ValueError(f"unknown piece {item!r} (choose from {', '.join(p.name for p in every)}, or a study: "
+                             f"{', '.join(STUDIES)})")
+        chosen += [p for p in match if p not in chosen]
+    return chosen
+
+
+# ------------------------------------------------------------------------------------------- piece state
+
+
+def module_args(piece: Piece, root: Path, quick: bool) -> list[str]:
+    """The arguments of the piece's module writing under ``root`` (relative to the repository when inside it)."""
+    out = (Path(root) / piece.study).resolve()
+    out = out.relative_to(REPO) if REPO in out.parents else out
+    return [*piece.args, *(piece.quick_args if quick else ()), "--out", str(out), "--no-progress"]
+
+
+def planned(piece: Piece, root: Path, quick: bool) -> list[tuple[Path, dict[str, Any]]] | None:
+    """[(metrics file, piece key)] the piece's plan names, paths absolute; None without a plan or its datasets."""
+    if not piece.plan:
+        return None
+    module, _, function = piece.plan.partition(":")
+    try:
+        files = getattr(importlib.import_module(module), function)(module_args(piece, root, quick))
+    except (ValueError, OSError, SystemExit):  # a missing dataset: the run will say why
+        return None
+    return [(Path(path) if Path(path).is_absolute() else REPO / path, key) for path, key in files]
+
+
+def piece_status(piece: Piece, root: Path, quick: bool) -> tuple[bool, list[dict[str, Any]]]:
+    """(up to date, the metrics of its files that exist) of a piece; never up to date without a plan."""
+    from training.pieces import is_current
+
+    files = planned(piece, root, quick)
+    if files is None:
+        return False, []
+    found = [m for m in (metrics_of(path) for path, _ in files) if isinstance(m, dict)]
+    return bool(files) and all(is_current(path, key) for path, key in files), found
+
+
+def metrics_of(path: Path) -> Any:
+    """A piece's metrics file, with its wall time from a ``wall_times.json`` beside it where the file has none.
+
+    A study may record each experiment's wall time in ``<out>/wall_times.json`` (keyed by the metrics file's
+    stem) rather than in the experiment's own JSON.
+    """
+    m = read_json(path)
+    if isinstance(m, dict) and m.get("wall_s") is None:
+        times = read_json(Path(path).parent / "wall_times.json")
+        wall = times.get(Path(path).stem) if isinstance(times, dict) else None
+        if isinstance(wall, (int, float)):
+            m = {**m, "wall_s": float(wall)}
+    return m
+
+
+def read_json(path: Path) -> Any:
+    """The JSON body of ``path``; None when it is missing or unreadable."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+# --------------------------------------------------------------------------------------------- contract
+
+
+def check_study(key: str, study: Any) -> list[str]:
+    """Check a registered study against the contract; return the problems found (empty when it holds).
+
+    Reads the study's rows from an empty folder: every headline number must have a row then, each owned by one of
+    the study's pieces.
+
+    Args:
+        key: its key in :data:`STUDIES`.
+        study: the object its entry point names.
+    """
+    if not isinstance(study, Study):
+        return [f"{key}: STUDY is a {type(study).__name__}, not a Study"]
+    problems = [] if study.name == key else [f"{key}: name is {study.name!r}, not its table key"]
+    if importlib.util.find_spec(f"training.{key}") is None:
+        problems.append(f"{key}: no module training.{key}")
+    if not study.datasets or not all(isinstance(k, str) and isinstance(v, str) for k, v in study.datasets.items()):
+        problems.append(f"{key}: datasets is not a non-empty mapping of folder name -> system")
+    names = [p.name for p in study.pieces]
+    if not names or len(set(names)) != len(names):
+        problems.append(f"{key}: piece names are missing or not unique")
+    for p in study.pieces:
+        if p.study != key or not p.name.startswith(f"{key}_"):
+            problems.append(f"{key}: piece {p.name!r} (study {p.study!r}) does not carry the study's name")
+        if p.plan:
+            module, _, function = p.plan.partition(":")
+            if not callable(getattr(importlib.import_module(module), function, None)):
+                problems.append(f"{key}: piece {p.name!r}: plan {p.plan!r} is not a function")
+    for name in ("rows", "piece_of", "report", "headline"):
+        if not callable(getattr(study, name)):
+            problems.append(f"{key}: {name} is not callable")
+    if problems:
+        return problems
+    with tempfile.TemporaryDirectory() as empty:
+        rows = study.rows(Path(empty))
+    if not rows:
+        problems.append(f"{key}: no summary rows from an empty folder")
+    ids = [(r.get("experiment"), r.get("model"), r.get("metric")) for r in rows]
+    if len(set(ids)) != len(ids):
+        problems.append(f"{key}: summary rows repeat an (experiment, model, metric)")
+    for r in rows:
+        if tuple(r) != ROW_KEYS or r["study"] != key or r["ours"] is not None:
+            problems.append(f"{key}: row {r} is not an empty row of the study in the documented key order")
+            break
+        if study.piece_of(r) not in names:
+            problems.append(f"{key}: row {r['experiment']}/{r['model']}/{r['metric']} belongs to no piece")
+            break
+    if not any(study.headline(r) for r in rows):
+        problems.append(f"{key}: no row in the headline table")
+    return problems
