@@ -18,7 +18,7 @@ QUICK) ``results/quick/``; a QUICK run never writes under ``reports/``. Each pie
 
 Examples:
     python -m training.reproduce --list                 # every piece and whether it is up to date
-    python -m training.reproduce --pieces lstm_twin     # one study's pieces still missing, then the report
+    python -m training.reproduce --pieces STUDY         # one study's pieces still missing, then the report
     python -m training.reproduce --quick                # minutes: results/quick/REPORT.md
     python -m training.reproduce --report-only          # rebuild reports/REPORT.md from the files there
 """
