@@ -23,6 +23,7 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -190,7 +191,9 @@ def _twin() -> dict[str, Any]:
     scaler = data.Standardiser.fit(runs)
     train = data.WindowSet(runs, scaler, 17, cfg)
     valid = data.WindowSet(runs, scaler, 17, cfg, limit=64, rng=rng)
-    inputs = Generator(PAPER).default_inputs  # the 18 bus readings the twin trains on (column 17: temperature_6)
+    generator = Generator(PAPER)
+    records = {c.name: dataclasses.asdict(c) for c in generator.channels}
+    inputs = [records[n] for n in generator.default_inputs]  # the 18 bus readings (column 17: temperature_6)
     model = make_model(cfg, inputs)
     x, y = train.batch(torch.arange(cfg.batch_size))
     return {"train": lambda: train_twin(cfg, train, valid, inputs, "bench", progress=False), "n": len(train),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 os.environ.setdefault("MUJOCO_GL", "disable")
@@ -23,3 +24,29 @@ def tiny_datasets(tmp_path_factory):
         config = preset(load_system(REGISTRY, name), "tiny")
         out[name] = generate(REGISTRY, name, config, root / "w2", root_seed=7, workers=2, progress=False)
     return out
+
+
+@pytest.fixture
+def cut_training():
+    """``cut_training(n)``: a context in which the ``n``-th optimiser step raises ``RuntimeError("cut after ...")``.
+
+    A global torch optimiser hook, so a training is cut mid-epoch from outside the code under test.
+    """
+    from torch.optim.optimizer import register_optimizer_step_post_hook
+
+    @contextlib.contextmanager
+    def cut(n_steps: int):
+        seen = [0]
+
+        def hook(optimiser, args, kwargs):
+            seen[0] += 1
+            if seen[0] >= n_steps:
+                raise RuntimeError(f"cut after {n_steps} optimiser steps")
+
+        handle = register_optimizer_step_post_hook(hook)
+        try:
+            yield
+        finally:
+            handle.remove()
+
+    return cut

@@ -83,14 +83,14 @@ def test_each_model_trains_a_few_steps(name, task):
     assert build_model(name, task, x.shape[1], x.shape[2], n_outputs)(torch.from_numpy(x[:2])).shape == (2, n_outputs)
 
 
-def test_interrupted_training_resumes_to_bit_equal_weights(tmp_path):
+def test_interrupted_training_resumes_to_bit_equal_weights(tmp_path, cut_training):
     rng = np.random.default_rng(1)
     x, y = rng.normal(size=(24, 13, 50)).astype(np.float32), rng.random(24).astype(np.float32)
     kwargs = {"n_outputs": 1, "seed": 0, "max_epochs": 3, "patience": 3, "batch_size": 8, "progress": False}
     reference = deep.train("cnn", "regression", (x, y), (x[:8], y[:8]), **kwargs)
     state, key = tmp_path / "cnn.state.pt", {"piece": "cnn"}
-    pieces.interrupt_after(5)  # three batches an epoch: two into the second epoch
-    with pytest.raises(pieces.Interrupted):
+    # three batches an epoch: two into the second epoch
+    with pytest.raises(RuntimeError, match="cut after"), cut_training(5):
         deep.train("cnn", "regression", (x, y), (x[:8], y[:8]), state_path=state, key=key, **kwargs)
     resumed = deep.train("cnn", "regression", (x, y), (x[:8], y[:8]), state_path=state, key=key, resume=True,
                          **kwargs)

@@ -4,13 +4,15 @@ metrics are recomputed from its checkpoint."""
 from __future__ import annotations
 
 import json
+import runpy
+import sys
 
 import numpy as np
 import pytest
 import torch
 
-from training import gru_classifier as gc
-from training import pieces
+from dtsim.shards import read_header, shard_paths
+from training.gru_classifier import classifier as gc
 
 
 def test_windows_keep_only_80_percent_pure_windows():
@@ -79,7 +81,7 @@ def test_classifier_trains_a_few_steps_and_writes_its_results(tiny_datasets, tmp
     assert set(metrics["per_joint_accuracy"]) >= {"all", "nominal", "joint_1"} and metrics["piece"]["config_hash"]
     assert metrics["device"]["type"] == "cpu" and metrics["wall_s"] >= metrics["train_seconds"] > 0
     checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
-    assert checkpoint["inputs"] == ["q_1", "q_2", "q_3", "q_4", "q_5", "q_6", "ee_x", "ee_y", "ee_z"]
+    assert checkpoint["inputs"] == read_header(shard_paths(data)[0])["default_inputs"]
     assert set(checkpoint["dataset_sha256"]) == {p.name for p in data.glob("shard_*.h5")}
     _check_metrics_against_checkpoint(data, metrics, checkpoint)
 
@@ -127,14 +129,14 @@ def _tiny_sets(n_classes: int = 3) -> dict[str, tuple[torch.Tensor, torch.Tensor
     return {k: (torch.from_numpy(w.x[v]), torch.from_numpy(w.y[v])) for k, v in index.items()}
 
 
-def test_training_interrupted_mid_epoch_resumes_to_bit_equal_weights(tmp_path):
+def test_training_interrupted_mid_epoch_resumes_to_bit_equal_weights(tmp_path, cut_training):
     torch.set_num_threads(1)
     sets, cfg = _tiny_sets(), gc.Config(model="gru", max_epochs=3, patience=3, batch_size=16)
     reference, ref_history, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False)
     state, key = tmp_path / "train_state.pt", {"config_hash": "x"}
     per_epoch = -(-sets["train"][0].shape[0] // cfg.batch_size)
-    pieces.interrupt_after(per_epoch + 2)  # two batches into the second epoch
-    with pytest.raises(pieces.Interrupted):
+    # two batches into the second epoch
+    with pytest.raises(RuntimeError, match="cut after"), cut_training(per_epoch + 2):
         gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, key=key)
     assert torch.load(state, weights_only=False)["result"]["epochs_run"] == 1
     resumed, history, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state,
@@ -168,7 +170,16 @@ def test_training_on_cuda_learns_and_records_the_device(tiny_datasets, tmp_path)
 
 def test_inputs_all_adds_the_torques_and_joint_velocities(tiny_datasets):
     windows, header = gc.load_windows(gc.Config(data=str(tiny_datasets["staubli_tx60"]), inputs="all"))
-    extra = header["inputs"][len(header["default_inputs"]):]
-    assert header["inputs"][:len(header["default_inputs"])] == header["default_inputs"]
-    assert {"tau_1", "tau_6"} <= set(extra) and all(c.startswith(gc.EXTRA_INPUTS) for c in extra)
+    n_default = len(header["default_inputs"])
+    assert header["inputs"][:n_default] == header["default_inputs"]
+    units = {c["name"]: c["unit"] for c in header["channels"]}
+    added = [c for c in header["channel_names"] if units[c] in ("N*m", "rad/s")]  # every torque and joint velocity
+    assert added and header["inputs"][n_default:] == added  # in the shards' column order
     assert windows.x.shape[2] == len(header["inputs"])
+
+
+def test_python_dash_m_entry_point_prints_the_study_help(capsys, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["python -m training.gru_classifier", "--help"])
+    with pytest.raises(SystemExit) as exit_:
+        runpy.run_module("training.gru_classifier", run_name="__main__")
+    assert exit_.value.code == 0 and "--inputs" in capsys.readouterr().out

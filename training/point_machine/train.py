@@ -148,7 +148,6 @@ def _train_epoch(model: nn.Module, task: str, batches: Iterable, optimiser: torc
         part = loss.detach().double() * xb.shape[0]
         total = part if total is None else total + part
         seen += xb.shape[0]
-        pieces.batch_done()
     return float(total) / max(1, seen) if total is not None else 0.0
 
 
