@@ -129,6 +129,8 @@ def compare_datasets(a: Path, b: Path, arrays_only: bool = False) -> tuple[list[
     import h5py
     import numpy as np
 
+    from dtsim.manifest import SHARD_GLOB
+
     def raw(value: object) -> object:
         return value.tobytes() if isinstance(value, np.ndarray) else value
 
@@ -150,8 +152,8 @@ def compare_datasets(a: Path, b: Path, arrays_only: bool = False) -> tuple[list[
 
     problems: list[str] = []
     counts = {"shards": 0, "arrays": 0, "bytes": 0}
-    names_a = sorted(p.name for p in Path(a).glob("shard_*.h5"))
-    names_b = sorted(p.name for p in Path(b).glob("shard_*.h5"))
+    names_a = sorted(p.name for p in Path(a).glob(SHARD_GLOB))
+    names_b = sorted(p.name for p in Path(b).glob(SHARD_GLOB))
     if names_a != names_b:
         return [f"shard files differ: {names_a} vs {names_b}"], counts
     for name in names_a:
@@ -180,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
+    from dtsim.manifest import SHARD_GLOB
+
     parser = argparse.ArgumentParser(prog="python -m dtsim.cluster",
                                      description="Compare two dataset folders (e.g. a Dask and a local run).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -190,8 +194,8 @@ def main(argv: list[str] | None = None) -> int:
                      help="compare the arrays only (outside /meta), ignoring every attribute")
     args = parser.parse_args(argv)
     for folder in (args.a, args.b):
-        if not folder.is_dir() or not any(folder.glob("shard_*.h5")):
-            why = "does not exist" if not folder.exists() else "is not a dataset folder (no shard_*.h5)"
+        if not folder.is_dir() or not any(folder.glob(SHARD_GLOB)):
+            why = "does not exist" if not folder.exists() else f"is not a dataset folder (no {SHARD_GLOB})"
             print(f"error: {folder} {why}", file=sys.stderr)
             return 2
     problems, counts = compare_datasets(args.a, args.b, arrays_only=args.arrays)

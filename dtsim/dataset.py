@@ -33,7 +33,7 @@ from dtsim import resume as disk
 from dtsim import seeding, versions
 from dtsim.errors import UsageError, ValidationError, machine_error
 from dtsim.lock import DatasetLock
-from dtsim.manifest import MANIFEST, shard_file
+from dtsim.manifest import MANIFEST, MANIFEST_SCHEMA, MANIFEST_SCHEMA_VERSION, shard_file
 from dtsim.preflight import check_dataset_name, check_output, check_seed, missing_parents
 from dtsim.registry import load_system
 from dtsim.shards import ShardHeader, sha256_file, validate_dataset, write_shard
@@ -41,8 +41,6 @@ from dtsim.stability import is_unstable, nonfinite_checks, quiet_mujoco_log, uns
 from dtsim.system import SPLITS, Slot
 
 __all__ = ["MANIFEST", "check_writable", "generate", "make_run", "make_shard", "plan", "shard_file"]
-
-MANIFEST_SCHEMA_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -355,7 +353,7 @@ def _generate_locked(module: str, system_name: str, config: Any, out_dir: Path, 
     """The generation proper, with the folder made and locked (see :func:`generate`); sets ``state["fresh"]``."""
     tasks = plan(module, config, root_seed, out_dir.absolute(), runs)  # absolute: workers write there
     base = {
-        "schema": "dtsim.manifest", "schema_version": MANIFEST_SCHEMA_VERSION, "system": system_name,
+        "schema": MANIFEST_SCHEMA, "schema_version": MANIFEST_SCHEMA_VERSION, "system": system_name,
         "dataset": config.dataset_name, "config": cfg.to_dict(config), "root_seed": root_seed,
         "n_runs": sum(len(t.run_indices) for t in tasks), "n_shards": len(tasks), "versions": versions.collect(),
     }

@@ -7,6 +7,7 @@ lie in the folder (:data:`dtsim.lock.LOCK_NAME` excepted). The layout is in docs
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from pathlib import Path
@@ -17,18 +18,32 @@ import numpy as np
 
 from dtsim.errors import ValidationError
 from dtsim.lock import LOCK_NAME
+from dtsim.preflight import NAME_PATTERN
 from dtsim.stability import is_unstable
 
+#: The names and versions on disk, each defined here once (docs/shards.md).
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "dtsim.manifest"
 MANIFEST_SCHEMA_VERSION = 1
+SHARD_SCHEMA = "dtsim.shard"
+SHARD_SCHEMA_VERSION = 1
+#: Every shard file of a dataset folder matches this glob (:func:`shard_file` names them).
+SHARD_GLOB = "shard_*.h5"
 _SHA256 = re.compile(r"[0-9a-f]{64}")
-_PLAIN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,127}")  # as dtsim.preflight.check_dataset_name
 
 
 def shard_file(shard_index: int) -> str:
     """File name of shard ``shard_index``."""
     return f"shard_{shard_index:05d}.h5"
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def read_manifest(dataset_dir: Path) -> dict[str, Any]:
@@ -89,13 +104,14 @@ def schema_problems(manifest: dict[str, Any]) -> list[str]:
     if manifest.get("schema") != MANIFEST_SCHEMA:
         problems.append(f"manifest: schema is {str(manifest.get('schema'))[:40]!r}, not {MANIFEST_SCHEMA!r}")
     if manifest.get("schema_version") != MANIFEST_SCHEMA_VERSION:
-        problems.append(f"manifest: schema_version is {str(manifest.get('schema_version'))[:20]!r}, not 1")
+        problems.append(f"manifest: schema_version is {str(manifest.get('schema_version'))[:20]!r}, "
+                        f"not {MANIFEST_SCHEMA_VERSION}")
     problems += _typed(manifest, _TOP, "manifest")
     if problems:
         return problems
     if manifest["root_seed"] < 0:
         problems.append(f"manifest: root_seed {manifest['root_seed']} is negative")
-    if not _PLAIN.fullmatch(manifest["dataset"]):
+    if not NAME_PATTERN.fullmatch(manifest["dataset"]):
         problems.append(f"manifest: dataset {manifest['dataset'][:40]!r} is not a plain folder name")
     versions = manifest.get("versions", {})
     problems += (_unknown(versions, VERSION_KEYS, "manifest: versions") if isinstance(versions, dict)

@@ -1,4 +1,4 @@
-"""Checks that run before a generation creates anything: dataset name, seed, output path (issue 17).
+"""Checks that run before a generation creates anything: dataset name, seed, output path.
 
 Every check raises :class:`~dtsim.errors.UsageError` with one line naming the field or path, and creates nothing
 (the output probe makes and removes one empty folder).
@@ -15,7 +15,7 @@ from pathlib import Path
 from dtsim.errors import UsageError
 
 #: A dataset name is one plain path component: letters, digits, ``.``, ``_``, ``-``, not starting with a dot.
-_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,127}")
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,127}")
 #: Root seeds are stored as int64 HDF5 attributes.
 MAX_SEED = 2**63 - 1
 #: File systems that hold no data files (kernel interfaces): an output there is refused up front.
@@ -26,7 +26,7 @@ PSEUDO_FS = frozenset({"proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup2
 
 def check_dataset_name(name: object) -> str:
     """``name`` if it is a plain folder name (no separator, not empty, not ``.``/``..``), else UsageError."""
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise UsageError(f"dataset_name={name!r} must be a plain folder name (letters, digits, '.', '_', '-'; "
                          "no path separators, not empty, not starting with a dot)")
     return name

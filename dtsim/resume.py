@@ -56,7 +56,7 @@ def _manifest_or_none(out_dir: Path) -> dict[str, Any] | None:
 def _shard_seeds(out_dir: Path) -> set[int]:
     """The root seeds recorded in the readable shard files of the folder."""
     seeds = set()
-    for path in sorted(out_dir.glob("shard_*.h5")):
+    for path in sorted(out_dir.glob(mf.SHARD_GLOB)):
         try:
             with h5py.File(path, "r") as f:
                 seeds.add(int(f.attrs["root_seed"]))
@@ -115,7 +115,7 @@ def existing_entries(out_dir: Path, base: dict[str, Any], resume: bool, overwrit
         raise UsageError(f"{out_dir} already holds a dataset; pass --resume to finish it or --overwrite to replace it")
     old = _manifest_or_none(out_dir)
     if old is None:  # manifest gone or damaged: the shards themselves say what is finished
-        found = (_entry_from_file(p, base) for p in sorted(out_dir.glob("shard_*.h5")))
+        found = (_entry_from_file(p, base) for p in sorted(out_dir.glob(mf.SHARD_GLOB)))
         return {e["shard_index"]: e for e in found if e is not None}
     for key in ("system", "config", "root_seed", "runs"):
         if old.get(key) != base.get(key):

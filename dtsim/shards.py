@@ -19,12 +19,11 @@ from typing import Any
 import h5py
 import numpy as np
 
-from dtsim.manifest import MANIFEST, read_manifest
+from dtsim.manifest import MANIFEST, SHARD_SCHEMA, SHARD_SCHEMA_VERSION, read_manifest, sha256_file
 from dtsim.system import SPLITS, Channel, ClassInfo, Extra, Run, channel_dicts
+from dtsim.validate import validate_dataset, validate_shard
 
-SCHEMA = "dtsim.shard"
-SCHEMA_VERSION = 1
-__all__ = ["MANIFEST", "load_manifest", "validate_dataset", "validate_shard", "write_shard"]
+__all__ = ["MANIFEST", "load_manifest", "sha256_file", "validate_dataset", "validate_shard", "write_shard"]
 
 INDEX_DTYPE = np.dtype(
     [
@@ -60,15 +59,6 @@ class ShardHeader:
 def run_group_name(run_index: int) -> str:
     """Group name of a run; readers use the ``run_index`` attribute, never this name."""
     return f"run_{run_index:06d}"
-
-
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def fsync_replace(partial: Path, final: Path) -> None:
@@ -123,8 +113,8 @@ def _write_file(partial: Path, header: ShardHeader, shard_index: int, runs: list
     with h5py.File(partial, "w") as f:
         f.attrs.update(
             {
-                "schema": SCHEMA,
-                "schema_version": SCHEMA_VERSION,
+                "schema": SHARD_SCHEMA,
+                "schema_version": SHARD_SCHEMA_VERSION,
                 "system": header.system,
                 "config": header.config_json,
                 "root_seed": header.root_seed,
@@ -294,6 +284,3 @@ def iter_dataset(dataset_dir: Path) -> Iterator[RunRecord]:
     for path in shard_paths(dataset_dir):
         yield from iter_shard(path)
 
-
-# Validation lives in dtsim.validate (re-exported here: ``from dtsim.shards import validate_dataset`` keeps working).
-from dtsim.validate import validate_dataset, validate_shard  # noqa: E402

@@ -13,7 +13,7 @@ import numpy as np
 from dtsim import manifest as mf
 from dtsim.errors import ValidationError
 from dtsim.lock import holder
-from dtsim.shards import SCHEMA, SCHEMA_VERSION, load_manifest, sha256_file
+from dtsim.manifest import SHARD_SCHEMA, SHARD_SCHEMA_VERSION, read_manifest, sha256_file
 from dtsim.stability import is_unstable
 from dtsim.system import SPLITS
 
@@ -39,8 +39,9 @@ def validate_shard(path: Path) -> list[str]:
 
 
 def _validate_open_shard(f: h5py.File, name: str, problems: list[str]) -> None:
-    _check(f.attrs.get("schema") == SCHEMA, problems, f"{name}: schema attribute is not {SCHEMA!r}")
-    _check(int(f.attrs.get("schema_version", -1)) == SCHEMA_VERSION, problems, f"{name}: schema_version != 1")
+    _check(f.attrs.get("schema") == SHARD_SCHEMA, problems, f"{name}: schema attribute is not {SHARD_SCHEMA!r}")
+    _check(int(f.attrs.get("schema_version", -1)) == SHARD_SCHEMA_VERSION, problems,
+           f"{name}: schema_version != {SHARD_SCHEMA_VERSION}")
     for key in ("system", "config", "root_seed", "shard_index", "n_shards", "n_runs", "created_utc", "versions"):
         _check(key in f.attrs, problems, f"{name}: missing root attribute {key!r}")
     dt = float(f.attrs["dt"])
@@ -134,7 +135,7 @@ def validate_dataset(dataset_dir: Path, notes: list[str] | None = None) -> list[
     """
     dataset_dir = Path(dataset_dir)
     try:
-        manifest = load_manifest(dataset_dir)
+        manifest = read_manifest(dataset_dir)
     except ValidationError as exc:
         return [str(exc)]
     problems = []
