@@ -1,7 +1,9 @@
 """A PyTorch dataset over a dataset folder of HDF5 shards: splits, channels by name, sliding windows, standardisation.
 
-This is the one module of ``dtsim`` that imports torch (``import dtsim`` never does). A user's guide is
-``docs/data.md``. Typical use::
+``ShardDataset`` is a map-style dataset (``__len__`` and ``__getitem__``), which torch's ``DataLoader`` takes as it
+is; torch is imported when the first item is asked for, so ``import dtsim.data`` (and its numpy helpers
+``window_starts``, ``window_labels``, ``Standardisation``) needs no torch. A user's guide is ``docs/data.md``.
+Typical use::
 
     from torch.utils.data import DataLoader
     from dtsim.data import ShardDataset
@@ -26,16 +28,17 @@ from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
-import torch
-from torch.utils.data import Dataset
 
 from dtsim.errors import UsageError, ValidationError
 from dtsim.shards import RunRecord, read_header, read_run_group, shard_paths
 from dtsim.system import SPLITS
+
+if TYPE_CHECKING:
+    import torch
 
 LABEL_RULES = ("last", "majority")
 
@@ -141,7 +144,7 @@ def _scan_shard(path: Path) -> tuple[np.ndarray, dict[int, str], dict[int, str]]
     return index, split_of, groups
 
 
-class ShardDataset(Dataset):
+class ShardDataset:
     """Runs or sliding windows of a dataset folder, one item per run or window, read lazily from the shards.
 
     Items, in dataset order (shards in manifest order, runs by run index, windows by start):
@@ -293,6 +296,8 @@ class ShardDataset(Dataset):
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Item ``i``: (x, y) as the class docstring describes."""
+        import torch
+
         if not -len(self) <= i < len(self):
             raise IndexError(f"item {i} out of range for {len(self)} items")
         item = self.index[i]

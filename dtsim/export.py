@@ -11,7 +11,7 @@ channel's unit, description, source and group are field metadata and the tables 
 
 Memory holds one shard at a time: shards are read, converted and written one after the other. Everything is
 written into a temporary folder beside ``--out`` and renamed into place at the end, so a failed or refused export
-leaves nothing behind.
+leaves nothing behind. pyarrow is imported by the functions that build or write tables, not by this module.
 """
 
 from __future__ import annotations
@@ -24,14 +24,16 @@ import sys
 import time
 import uuid
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pyarrow as pa
 
 from dtsim.errors import UsageError
 from dtsim.preflight import check_output
 from dtsim.system import SPLITS
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 FORMATS = ("parquet", "csv")
 CODECS = ("zstd", "snappy", "gzip", "brotli", "lz4", "none")
@@ -107,6 +109,8 @@ def arrow_schema(header: dict[str, Any], meta: dict[str, Any]) -> pa.Schema:
     Raises:
         UsageError: a channel is named like one of the fixed columns.
     """
+    import pyarrow as pa
+
     clash = sorted(set(header["channel_names"]) & set(FIXED_COLUMNS))
     if clash:
         raise UsageError(f"channels {clash} clash with the export's own columns")
@@ -131,6 +135,8 @@ def arrow_schema(header: dict[str, Any], meta: dict[str, Any]) -> pa.Schema:
 
 def shard_table(shard: Path, header: dict[str, Any], schema: pa.Schema) -> pa.Table:
     """One shard as an Arrow table of ``schema``: its runs in run-index order, one row per step."""
+    import pyarrow as pa
+
     from dtsim.shards import iter_shard
 
     runs = list(iter_shard(shard))
@@ -200,6 +206,8 @@ def _writer(fmt: str, path: Path, schema: pa.Schema, compression: str) -> Any:
 
 def _csv_schema(schema: pa.Schema) -> pa.Schema:
     """CSV holds plain strings where Parquet holds dictionaries."""
+    import pyarrow as pa
+
     return pa.schema([pa.field(f.name, pa.string()) if pa.types.is_dictionary(f.type) else f for f in schema])
 
 

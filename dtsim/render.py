@@ -4,20 +4,22 @@ A frame sets the joints of the run's ``replay`` mapping (channel -> joint) from 
 at the ``home`` keyframe (or ``qpos0``), couples mimic joints by the model's active joint equalities, calls
 ``mj_forward`` and renders with ``mujoco.Renderer`` (``MUJOCO_GL=egl`` when unset). Fault steps get a red border;
 a timeline strip shows the fault intervals. ``--compare-nominal`` adds the run regenerated without its fault (the
-generator's optional ``nominal_twin``, found through the ``dtsim.systems`` entry points: dtsim imports no system).
+generator's optional ``nominal_twin``): that needs the system, so the caller hands the registry table in, as
+:func:`dtsim.dataset.generate` is handed it (``python -m generators render`` does; dtsim imports no system).
 
 Examples:
-    python -m dtsim render data/staubli_tx60 --run 12 --out run.mp4 --compare-nominal
+    python -m dtsim render data/staubli_tx60 --run 12 --out run.mp4
+    python -m generators render data/staubli_tx60 --run 12 --out run.mp4 --compare-nominal
     python -m dtsim.render thumbnails          # assets/mjcf/<model>/thumbnail.png of every scene.xml
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import os
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +33,9 @@ from dtsim.system import NO_MODEL
 SUFFIXES = (".mp4", ".gif")
 #: frames/s at most when --fps is not given (the recording rate otherwise: real time).
 MAX_DEFAULT_FPS = 50.0
+#: Why ``--compare-nominal`` is refused without a registry table.
+NEEDS_REGISTRY = ("--compare-nominal regenerates the run, so it needs the system registry: run it as "
+                  "python -m generators render ... --compare-nominal")
 
 
 # ----------------------------------------------------------------------------------------------- reading
@@ -51,25 +56,20 @@ def _find_run(dataset: Path, run_index: int) -> tuple[Path, Any]:
     return found
 
 
-def _system_module(system: str) -> Any:
-    """The module of ``system`` from the registries installed under the ``dtsim.systems`` entry point group."""
+def _system_module(registry: Mapping[str, str] | None, system: str) -> Any:
+    """The module of ``system`` in the registry table ``registry`` (name -> module path)."""
     from dtsim.registry import load_system
 
-    entries = list(importlib.metadata.entry_points(group="dtsim.systems"))
-    # entry_points() keeps the first metadata found per distribution: a stale build's *.egg-info in the working
-    # directory hides the installed one, so every distribution's own table is read as well.
-    entries += [e for d in importlib.metadata.distributions() for e in d.entry_points if e.group == "dtsim.systems"]
-    for entry in entries:
-        table = entry.load()
-        if system in table:
-            return load_system(table, system)
-    raise UsageError(f"no installed registry (entry point group dtsim.systems) has the system {system!r}")
+    if registry is None:
+        raise UsageError(NEEDS_REGISTRY)
+    return load_system(registry, system)
 
 
-def nominal_twin(header: dict, record: Any) -> Any:
+def nominal_twin(registry: Mapping[str, str] | None, header: dict, record: Any) -> Any:
     """The run of ``record`` regenerated without its fault (a ``dtsim.system.Run``), by its system's generator.
 
     Args:
+        registry: system name -> module path (``generators.REGISTRY``), where the run's system is found.
         header: ``read_header`` of the run's shard (system, config, root seed).
         record: the recorded run (``RunRecord``).
     """
@@ -77,7 +77,7 @@ def nominal_twin(header: dict, record: Any) -> Any:
     from dtsim.dataset import run_splits, slots
     from dtsim.seeding import run_rng
 
-    module = _system_module(header["system"])
+    module = _system_module(registry, header["system"])
     generator = module.Generator(from_dict(module.Config, header["config"]))
     if not callable(getattr(generator, "nominal_twin", None)):
         raise UsageError(f"{header['system']} cannot regenerate a run without its fault (no nominal_twin): "
@@ -104,7 +104,8 @@ def _writer(path: Path, fps: float) -> Any:
                           macro_block_size=2, ffmpeg_log_level="error")
 
 
-def _views(dataset: Path, run_index: int, compare_nominal: bool) -> tuple[dict, dict, list[tuple]]:
+def _views(dataset: Path, run_index: int, registry: Mapping[str, str] | None,
+           compare_nominal: bool) -> tuple[dict, dict, list[tuple]]:
     """(header, replay, views) of a run: one (positions (n, n_joints), step_class (n,)) per view, the run's first."""
     from dtsim.shards import read_header
 
@@ -117,13 +118,14 @@ def _views(dataset: Path, run_index: int, compare_nominal: bool) -> tuple[dict, 
     columns = [header["channel_names"].index(c) for c in record.replay]
     views = [(record.channels[:, columns], record.step_class)]
     if compare_nominal:
-        twin = nominal_twin(header, record)
+        twin = nominal_twin(registry, header, record)
         views.append((twin.channels[:, columns], twin.step_class))
     return header, record.replay, views
 
 
 def render_run(dataset: Path, run_index: int, out: Path, look: Look | None = None, fps: float | None = None,
-               stride: int = 1, compare_nominal: bool = False, progress: bool = True) -> dict[str, Any]:
+               stride: int = 1, compare_nominal: bool = False, progress: bool = True,
+               registry: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Render run ``run_index`` of ``dataset`` to ``out``, one frame per ``stride`` recorded steps.
 
     Args:
@@ -135,6 +137,7 @@ def render_run(dataset: Path, run_index: int, out: Path, look: Look | None = Non
         stride: recorded steps per frame.
         compare_nominal: put the run's nominal twin (regenerated without its fault) on the right.
         progress: show a tqdm bar.
+        registry: system name -> module path; needed by ``compare_nominal`` only (UsageError without it).
 
     Returns:
         ``frames``, ``width``, ``height`` (of the video), ``fps``, ``seconds`` (rendering and writing) and ``out``.
@@ -150,8 +153,10 @@ def render_run(dataset: Path, run_index: int, out: Path, look: Look | None = Non
         check_output(out.parent)  # before anything is rendered (its folder may be made; not on /proc and the like)
     except UsageError as exc:
         raise UsageError(f"--out: {exc}") from None
+    if compare_nominal and registry is None:  # refused before anything is read or rendered
+        raise UsageError(NEEDS_REGISTRY)
     mujoco_with_gl()  # before a system's generator (--compare-nominal) imports mujoco without a backend
-    header, replay, views = _views(dataset, run_index, compare_nominal)
+    header, replay, views = _views(dataset, run_index, registry, compare_nominal)
     replayer = Replayer(header["mjcf_xml"], list(replay.values()), look)
     fps = fps or min(1.0 / (header["dt"] * stride), MAX_DEFAULT_FPS)
     n_frames = (max(q.shape[0] for q, _ in views) + stride - 1) // stride
@@ -208,7 +213,7 @@ def thumbnails(root: Path | None = None, look: Look | None = None) -> list[Path]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments of ``python -m dtsim render``."""
+    """The arguments of ``python -m dtsim render`` (and ``python -m generators render``)."""
     parser.add_argument("dataset", type=Path, help="dataset folder (or one shard file)")
     parser.add_argument("--run", type=int, required=True, help="run index")
     parser.add_argument("--out", type=Path, required=True, help="video file: .mp4 or .gif")
@@ -221,7 +226,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="free camera: azimuth and elevation (deg), distance and look-at point (m)")
     parser.add_argument("--stride", type=int, default=1, help="recorded steps per frame (default 1: every step)")
     parser.add_argument("--compare-nominal", action="store_true",
-                        help="the same run regenerated without its fault, beside it")
+                        help="the same run regenerated without its fault, beside it (needs the system: "
+                             "python -m generators render)")
     parser.add_argument("--shadows", action="store_true", help="shadows and reflections (slower)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -236,12 +242,18 @@ def _numbers(text: str | None) -> tuple[float, ...] | None:
         raise UsageError(f"--view {text!r} must be comma-separated numbers") from None
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run ``python -m dtsim render`` with parsed ``args``; returns the exit code (2 on bad input, nothing written)."""
+def run(args: argparse.Namespace, registry: Mapping[str, str] | None = None) -> int:
+    """Render with parsed ``args``; returns the exit code (2 on bad input, nothing written).
+
+    Args:
+        args: the arguments of :func:`add_arguments`.
+        registry: system name -> module path, for ``--compare-nominal`` (``python -m generators render`` hands
+            ``generators.REGISTRY`` in; ``python -m dtsim render`` has none).
+    """
     try:
         look = Look(args.width, args.height, args.camera, _numbers(args.view), args.shadows)
         done = render_run(args.dataset, args.run, args.out, look, args.fps, args.stride, args.compare_nominal,
-                          not args.no_progress)
+                          not args.no_progress, registry)
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -253,8 +265,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m dtsim.render thumbnails [--width W --height H]`` or ``python -m dtsim.render video ...``."""
+def main(argv: list[str] | None = None, registry: Mapping[str, str] | None = None) -> int:
+    """``python -m dtsim.render thumbnails [--width W --height H]`` or ``python -m dtsim.render video ...``.
+
+    Args:
+        argv: the arguments (default ``sys.argv[1:]``).
+        registry: system name -> module path, for ``video --compare-nominal``.
+    """
     parser = argparse.ArgumentParser(prog="python -m dtsim.render", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -264,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(sub.add_parser("video", help="what python -m dtsim render does"))
     args = parser.parse_args(argv)
     if args.command == "video":
-        return run(args)
+        return run(args, registry)
     try:
         for path in thumbnails(look=Look(args.width, args.height, shadows=True)):
             print(path)
