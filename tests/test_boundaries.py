@@ -167,10 +167,10 @@ def test_training_never_runs_a_generator():
 
 def _loaded(code: str) -> list[str]:
     """Which of mujoco and the heavy modules a fresh interpreter has loaded after running ``code``."""
-    probe = f"{code}\nprint(' '.join(m for m in {('mujoco', *HEAVY)!r} if m in sys.modules))"
+    probe = f"{code}\nprint('loaded:', *(m for m in {('mujoco', *HEAVY)!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    return out.stdout.split()
+    return out.stdout.splitlines()[-1].split()[1:]
 
 
 def _as_main(module: str, *argv: str) -> str:

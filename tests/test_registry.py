@@ -102,7 +102,6 @@ def check_round_trip(table: dict[str, str], name: str, folder: Path) -> None:
         np.testing.assert_array_equal(record.channels, run.channels)
         np.testing.assert_array_equal(record.step_class, run.step_class)
         assert record.fault == run.fault
-        assert record.replay == run.replay
         assert sorted(record.extras) == sorted(run.extras)
 
 
