@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import struct
 import subprocess
 import sys
@@ -22,21 +21,21 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tiny_datasets):
     """system -> tiny dataset folder (TX60: one fault interval per run; ArmPi: several fault events per run)."""
-    from dtsim.dataset import generate
-    from dtsim.registry import load_system, preset
-    from generators import REGISTRY
-
-    root = tmp_path_factory.mktemp("export_plot")
-    return {name: generate(REGISTRY, name, preset(load_system(REGISTRY, name), "tiny"), root, root_seed=7,
-                           workers=1, progress=False)
-            for name in ("staubli_tx60", "armpi_fpv")}
+    return {name: tiny_datasets[name] for name in ("staubli_tx60", "armpi_fpv")}
 
 
-def _dtsim(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dtsim", *args], cwd=cwd, capture_output=True, text=True,
-                          env={**os.environ, "MPLBACKEND": "Agg"})
+def _dtsim(capsys, *args: str) -> tuple[int, str]:
+    """``python -m dtsim ARGS`` in process: (exit code, stderr)."""
+    from dtsim.__main__ import main
+
+    capsys.readouterr()
+    try:
+        code = main(list(args))
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    return code, capsys.readouterr().err
 
 
 def _assert_equal_to_shards(df: pd.DataFrame, dataset: Path) -> None:
@@ -100,7 +99,7 @@ def test_overwrite_replaces_a_previous_export(tiny, tmp_path):
     ("missing", "does not exist"), ("format", "--format"), ("nonempty", "not empty"),
     ("under_file", "not writable"), ("no_manifest", "not a dtsim dataset"),
 ])
-def test_export_bad_input_exits_2_and_writes_nothing(tiny, tmp_path, case, message):
+def test_export_bad_input_exits_2_and_writes_nothing(tiny, tmp_path, capsys, case, message):
     dataset, out, fmt = str(tiny["staubli_tx60"]), tmp_path / "out", "parquet"
     if case == "missing":
         dataset = str(tmp_path / "nothing_here")
@@ -116,10 +115,10 @@ def test_export_bad_input_exits_2_and_writes_nothing(tiny, tmp_path, case, messa
         dataset = str(tmp_path / "empty_folder")
         Path(dataset).mkdir()
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
-    result = _dtsim("export", dataset, "--format", fmt, "--out", str(out), "--no-progress")
-    assert result.returncode == 2, result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr
+    code, err = _dtsim(capsys, "export", dataset, "--format", fmt, "--out", str(out), "--no-progress")
+    assert code == 2, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
 
 
@@ -145,13 +144,12 @@ def test_plot_shades_the_fault_intervals_and_has_the_expected_size(tiny, tmp_pat
     assert _png_size(tmp_path / "run.png") == figure_pixels(len(panels))
 
 
-def test_plot_cli_writes_a_png_and_refuses_a_bad_run(tiny, tmp_path):
-    result = _dtsim("plot", str(tiny["staubli_tx60"]), "--run", "5", "--out", str(tmp_path / "r.png"))
-    assert result.returncode == 0, result.stderr
+def test_plot_cli_writes_a_png_and_refuses_a_bad_run(tiny, tmp_path, capsys):
+    assert _dtsim(capsys, "plot", str(tiny["staubli_tx60"]), "--run", "5", "--out", str(tmp_path / "r.png"))[0] == 0
     assert _png_size(tmp_path / "r.png")[0] > 0
     for args in (["--run", "999", "--out", str(tmp_path / "bad.png")], ["--run", "1", "--out", str(tmp_path / "b.h5")]):
-        result = _dtsim("plot", str(tiny["staubli_tx60"]), *args)
-        assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+        code, err = _dtsim(capsys, "plot", str(tiny["staubli_tx60"]), *args)
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.png"]
 
 
