@@ -1,4 +1,4 @@
-"""Bad command-line input: one clear line on stderr, exit code 2, and nothing written."""
+"""Bad command-line input: one clear line on stderr, exit code 2, and nothing written; list, info and validate."""
 
 from __future__ import annotations
 
@@ -8,12 +8,23 @@ from pathlib import Path
 
 import pytest
 
+from dtsim.__main__ import main as dtsim_main
+from dtsim.registry import load_system, preset
+from generators import REGISTRY
+from generators.__main__ import main as generators_main
+
 REPO = Path(__file__).resolve().parent.parent
 
 
-def _generate(*args: str, out: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "generators", "generate", *args, "--out", str(out),
-                           "--no-progress"], cwd=REPO, capture_output=True, text=True)
+def _run(main, capsys, *args: str) -> tuple[int, str, str]:
+    """A command line in process: (exit code, stdout, stderr); argparse's own refusals exit through SystemExit."""
+    capsys.readouterr()
+    try:
+        code = main(list(args))
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 @pytest.mark.parametrize(
@@ -30,52 +41,49 @@ def _generate(*args: str, out: Path) -> subprocess.CompletedProcess:
         (["staubli_tx60", "--preset", "tiny", "--workers", "two"], "invalid int"),
     ],
 )
-def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, args, message):
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, message):
     out = tmp_path / "out"
-    result = _generate(*args, out=out)
-    assert result.returncode == 2
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    code, _, err = _run(generators_main, capsys, "generate", *args, "--out", str(out), "--no-progress")
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.strip()]
     assert message in lines[-1]
-    assert "Traceback" not in result.stderr
+    assert "Traceback" not in err
     if message != "invalid int":  # argparse's own errors come after its usage lines; ours are one line
         assert len(lines) == 1
     assert not out.exists()
 
 
-def test_unwritable_output_exits_2_and_writes_nothing(tmp_path):
+def test_unwritable_output_exits_2_and_writes_nothing(tmp_path, capsys):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
-    result = _generate("staubli_tx60", "--preset", "tiny", out=blocker / "data")
-    assert result.returncode == 2
-    assert result.stderr.strip().count("\n") == 0 and "not writable" in result.stderr
+    code, _, err = _run(generators_main, capsys, "generate", "staubli_tx60", "--preset", "tiny", "--out",
+                        str(blocker / "data"), "--no-progress")
+    assert code == 2
+    assert err.strip().count("\n") == 0 and "not writable" in err
     assert blocker.read_text() == "not a folder"
 
 
-def test_list_names_every_system():
-    from generators import REGISTRY
-
-    result = subprocess.run([sys.executable, "-m", "generators", "list"], cwd=REPO, capture_output=True, text=True)
-    assert result.returncode == 0
-    listed = {line.split(":")[0] for line in result.stdout.splitlines()}
-    assert listed == set(REGISTRY)
-    names = subprocess.run([sys.executable, "-m", "generators", "list", "--names"], cwd=REPO, capture_output=True,
-                           text=True)
-    assert names.stdout.split() == sorted(REGISTRY)
+def test_list_names_every_system(capsys):
+    code, out, _ = _run(generators_main, capsys, "list")
+    assert code == 0
+    assert {line.split(":")[0] for line in out.splitlines()} == set(REGISTRY)
+    assert _run(generators_main, capsys, "list", "--names")[1].split() == sorted(REGISTRY)
 
 
-def test_validate_bad_path_exits_2(tmp_path):
+def test_validate_bad_path_exits_2_in_a_real_process(tmp_path):
+    """The one subprocess: ``python -m dtsim`` as a shell sees it (exit status, one line on stderr)."""
     result = subprocess.run([sys.executable, "-m", "dtsim", "validate", str(tmp_path / "missing")], cwd=REPO,
                             capture_output=True, text=True)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
 
 
-def test_info_and_validate_describe_a_dataset(tiny_datasets):
+def test_info_and_validate_describe_a_dataset(tiny_datasets, capsys):
     folder = tiny_datasets["staubli_tx60"]
-    info = subprocess.run([sys.executable, "-m", "dtsim", "info", str(folder)], cwd=REPO, capture_output=True,
-                          text=True)
-    assert info.returncode == 0
-    assert "runs        49 in 4 shards" in info.stdout and "q_1 [rad]" in info.stdout
+    code, out, _ = _run(dtsim_main, capsys, "info", str(folder))
+    assert code == 0
+    config = preset(load_system(REGISTRY, "staubli_tx60"), "tiny")
+    n_shards = -(-config.n_runs // config.runs_per_shard)
+    assert f"runs        {config.n_runs} in {n_shards} shards" in out and "q_1 [rad]" in out
     shard = sorted(folder.glob("shard_*.h5"))[0]
-    check = subprocess.run([sys.executable, "-m", "dtsim", "validate", str(shard)], cwd=REPO, capture_output=True,
-                           text=True)
-    assert check.returncode == 0 and "valid" in check.stdout
+    code, out, _ = _run(dtsim_main, capsys, "validate", str(shard))
+    assert code == 0 and "valid" in out
