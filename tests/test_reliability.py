@@ -22,7 +22,7 @@ from dtsim.errors import UnstableError, UsageError
 from dtsim.lock import LOCK_NAME, DatasetLock
 from dtsim.manifest import schema_problems
 from dtsim.registry import load_system, preset
-from dtsim.shards import iter_dataset, validate_dataset
+from dtsim.shards import iter_dataset, read_header, shard_paths, validate_dataset
 from generators import REGISTRY
 from generators.__main__ import main as generators_main
 
@@ -38,10 +38,9 @@ def _tree(root: Path) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def real(tmp_path_factory) -> Path:
-    """The tiny armpi_real dataset (one shard of six recordings, made in a fraction of a second)."""
-    return generate(REGISTRY, "armpi_real", REAL, tmp_path_factory.mktemp("real"), root_seed=3, workers=1,
-                    progress=False)
+def real(tiny_datasets) -> Path:
+    """The session's tiny armpi_real dataset (read only: tests that write work on a copy)."""
+    return tiny_datasets["armpi_real"]
 
 
 def _copy(dataset: Path, tmp_path: Path) -> Path:
@@ -190,7 +189,8 @@ def test_resume_without_manifest_takes_the_seed_from_the_shards_or_refuses(real,
     folder = _copy(real, tmp_path)
     (folder / "manifest.json").unlink()
     generate(REGISTRY, "armpi_real", REAL, folder.parent, resume=True, workers=1, progress=False)
-    assert json.loads((folder / "manifest.json").read_text())["root_seed"] == 3 and validate_dataset(folder) == []
+    seed = read_header(shard_paths(real)[0])["root_seed"]
+    assert json.loads((folder / "manifest.json").read_text())["root_seed"] == seed and validate_dataset(folder) == []
     (folder / "manifest.json").unlink()
     (folder / "shard_00000.h5").write_bytes(b"not hdf5")  # no readable shard: nothing says which seed
     with pytest.raises(UsageError, match="pass the --seed"):
@@ -210,7 +210,7 @@ def test_a_second_writer_is_refused_and_the_lock_dies_with_its_holder(real, tmp_
         assert holder.stdout.readline().strip() == "held"
         for flags in ({}, {"resume": True}, {"overwrite": True}):
             with pytest.raises(UsageError, match=f"in use by pid {holder.pid}"):
-                generate(REGISTRY, "armpi_real", REAL, folder.parent, root_seed=3, workers=1, progress=False,
+                generate(REGISTRY, "armpi_real", REAL, folder.parent, root_seed=7, workers=1, progress=False,
                          **flags)
         assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir() if p.name != LOCK_NAME} == before
     finally:
