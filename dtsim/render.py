@@ -114,7 +114,7 @@ def _views(dataset: Path, run_index: int, registry: Mapping[str, str] | None,
     if header["mjcf_xml"].lstrip().startswith(NO_MODEL):
         raise UsageError(f"{shard.name} of {header['system']} stores no model: there is nothing to replay")
     if not record.replay:
-        raise UsageError(f"run {run_index} has no replay mapping (a shard written before it, or nothing to replay)")
+        raise UsageError(f"run {run_index} has no replay mapping (nothing to replay)")
     columns = [header["channel_names"].index(c) for c in record.replay]
     views = [(record.channels[:, columns], record.step_class)]
     if compare_nominal:

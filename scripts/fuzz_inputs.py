@@ -9,7 +9,7 @@ from fuzz_common import GEN, SYSTEMS, Fuzz, clean_error, snapshot
 
 
 def bad_sources(fz: Fuzz, good: Path) -> list[tuple[str, Path]]:
-    """Recording folders broken in one way each (every armpi_real import failure of the issue)."""
+    """Recording folders broken in one way each (every armpi_real import failure checked)."""
     cases = []
 
     def variant(name: str, edit) -> None:

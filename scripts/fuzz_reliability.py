@@ -1,4 +1,4 @@
-"""Fuzz every command line and the on-disk format as a hostile user would (issue 17); not part of the test suite.
+"""Fuzz every command line and the on-disk format as a hostile user would; not part of the test suite.
 
 Four sections, each a count n/N of cases handled cleanly:
 

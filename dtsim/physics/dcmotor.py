@@ -7,11 +7,11 @@ In a series motor the field winding carries the armature current, so the flux, a
 "constants", scale with the current; phi(I) is the flux relative to the flux at the rated current I_n (phi(I_n) = 1,
 where K_e and K_t take their nameplate values). Two magnetisation curves:
 
-* Froehlich's (the default since issue 18): phi(I) = (I_k + I_n) / I_n * I / (I_k + |I|), the rational law of iron
+* Froehlich's (the default): phi(I) = (I_k + I_n) / I_n * I / (I_k + |I|), the rational law of iron
   magnetisation of O. Froehlich (1881; the Froehlich-Kennelly relation). Linear for I << I_k (torque ~ I^2, the
   unsaturated series motor), approaching the saturation flux (I_k + I_n) / I_n slowly for I >> I_k (torque ~ I),
   with the knee (half the saturation flux) at I_k.
-* the tanh curve of the model before issue 18 (knee 0): phi(I) = (I_s / I_n) tanh(I / I_s), linear up to ~I_s / 2
+* the tanh curve (knee 0): phi(I) = (I_s / I_n) tanh(I / I_s), linear up to ~I_s / 2
   and then saturating abruptly at I_s / I_n.
 
 Units: V, A, ohm, H, rad/s, N*m.
