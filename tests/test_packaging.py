@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -48,12 +49,13 @@ def test_installed_wheel_generates_a_dataset(wheel, tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target", str(site),
                     str(wheel)], check=True, capture_output=True)
     python = prefix / "bin" / "python"
+    alone = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # no source tree through the environment
     where = subprocess.run([str(python), "-c", "import dtsim, generators; print(dtsim.__file__)"], cwd=tmp_path,
-                           capture_output=True, text=True, check=True)
+                           capture_output=True, text=True, check=True, env=alone)
     assert where.stdout.strip().startswith(str(prefix))
     for system in ("staubli_tx60", "armpi_fpv", "point_machine"):
         done = subprocess.run([str(python), "-m", "generators", "generate", system, "--preset", "tiny", "--out",
                                str(tmp_path / "data"), "--seed", "0", "--workers", "1", "--no-progress"],
-                              cwd=tmp_path, capture_output=True, text=True)
+                              cwd=tmp_path, capture_output=True, text=True, env=alone)
         assert done.returncode == 0, done.stderr[-2000:]
         assert "(validated)" in done.stdout
