@@ -49,7 +49,7 @@ ablation: $(STAMP)
 	  || echo "ablation sets not made; the point machine step will name the command" >&2
 
 # Train and evaluate every study piece by piece into reports/ (tracked; needs `make datasets`): only missing or
-# stale pieces run, an interrupted one resumes. PIECES=tx60 (a study) or PIECES=tx60_gru_window,armpi_sim selects;
+# stale pieces run, an interrupted one resumes. PIECES=gru_classifier (a study) or PIECES=gru_classifier_gru_window,lstm_twin_sim selects;
 # QUICK=1: reduced epochs and seeds into results/quick/ (labelled QUICK), never into reports/.
 reproduce: $(STAMP) ablation
 	$(PY) -m training.reproduce $(if $(QUICK),--quick) $(if $(PIECES),--pieces $(PIECES))

@@ -50,9 +50,41 @@ def check_record_rate(name: str, rate_hz: float, physics_dt_s: float) -> None:
         raise ValueError(f"{name}={rate_hz!r} must divide the physics rate {1.0 / physics_dt_s:g} Hz")
 
 
+#: Field metadata of an optional config section that is stored only when it differs from its default
+#: (``field(default_factory=..., metadata=STORED_UNLESS_DEFAULT)``): adding such a section to a system leaves the
+#: stored config, and so the shards and manifests, of every dataset that does not use it as they were.
+STORED_UNLESS_DEFAULT = {"stored": "unless_default"}
+
+
+def _plain(value: Any) -> Any:
+    """``dataclasses.asdict`` that leaves out the fields marked :data:`STORED_UNLESS_DEFAULT` while at default."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        out = {}
+        for f in dataclasses.fields(value):
+            item = getattr(value, f.name)
+            if f.metadata.get("stored") == "unless_default" and item == _default(f):
+                continue
+            out[f.name] = _plain(item)
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _default(f: dataclasses.Field) -> Any:
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
+
+
 def to_dict(config: Any) -> dict[str, Any]:
-    """Convert a (nested) config dataclass to a JSON-compatible dict (tuples become lists)."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+    """Convert a (nested) config dataclass to a JSON-compatible dict (tuples become lists).
+
+    Fields marked :data:`STORED_UNLESS_DEFAULT` appear only when they differ from their default.
+    """
+    return json.loads(json.dumps(_plain(config)))
 
 
 def to_json(config: Any) -> str:

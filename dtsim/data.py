@@ -1,7 +1,8 @@
 """A PyTorch dataset over a dataset folder of HDF5 shards: splits, channels by name, sliding windows, standardisation.
 
-This is the one module of ``dtsim`` that imports torch (``import dtsim`` never does). A user's guide is
-``docs/data.md``. Typical use::
+``ShardDataset`` is a ``torch.utils.data.Dataset``: this is the one module of ``dtsim`` that imports torch, and
+no other module of the engine imports it (so ``import dtsim``, ``python -m dtsim`` and generation never load
+torch). A user's guide is ``docs/data.md``. Typical use::
 
     from torch.utils.data import DataLoader
     from dtsim.data import ShardDataset

@@ -9,6 +9,7 @@ Examples:
         --set artefacts.emi=false --set dataset_name=emi_off --out data/point_machine_ablation
     python -m generators generate staubli_tx60 --preset paper --seed 0 --out /shared/data \
         --scheduler tcp://10.0.0.5:8786     # on a Dask cluster; /shared must be seen by every worker
+    python -m generators render data/staubli_tx60 --run 12 --out run12.mp4 --compare-nominal
     python -m generators ablation data/point_machine --variants emi,sags,all --out data/point_machine_ablation
         # the point machine's test records again, same seeds, each artefact switched off (paper Table 11)
 
@@ -57,6 +58,10 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                      help="run on the Dask cluster of this scheduler (joblib's dask backend); --out must be "
                           "shared storage at the same path on every worker. Output identical to a local run")
+    from dtsim import render  # light: MuJoCo, GL and imageio are imported when a video is made
+
+    render.add_arguments(sub.add_parser("render", help="replay one run through its stored model into an MP4 or GIF "
+                                                       "(--compare-nominal: beside its nominal twin)"))
     from generators.point_machine import ablation  # light: no MuJoCo, no numba
 
     ablation.add_arguments(sub.add_parser("ablation", help="regenerate a point-machine dataset's test records with "
@@ -99,6 +104,10 @@ def main(argv: list[str] | None = None) -> int:
                 module = load_system(REGISTRY, name)
                 print(f"{name}: presets {', '.join(sorted(module.PRESETS))} -- {module.__doc__.splitlines()[0]}")
             return 0
+        if args.command == "render":
+            from dtsim import render
+
+            return render.run(args, REGISTRY)
         if args.command == "ablation":
             from generators.point_machine import ablation
 

@@ -86,7 +86,7 @@ def fixtures(fz: Fuzz) -> dict[str, Path]:
     out["tx60"] = root / "staubli_tx60"
     out["armpi_real"] = root / "armpi_real_tiny"
     out["pm"] = root / "point_machine"
-    src = fz.repo / "generators/armpi_fpv/recordings" / REC
+    src = fz.repo / "generators/armpi_fpv/recorded/recordings" / REC
     good = fz.work / "sources" / "good"
     shutil.copytree(src, good)
     out["rec"] = good

@@ -95,7 +95,7 @@ def previous_gru_windows(channels: np.ndarray, step_class: np.ndarray, window: i
 
 @pytest.mark.parametrize("inputs", ["default", "all"])
 def test_gru_windows_are_those_of_the_previous_code(dataset, inputs):
-    names = list(INPUTS) + ([n for n in NAMES if n.startswith(gc.EXTRA_INPUTS) and n not in INPUTS]
+    names = list(INPUTS) + ([n for n in NAMES if n in gc.EXTRA_GROUPS and n not in INPUTS]
                             if inputs == "all" else [])  # all: also the torques and joint velocities (none here)
     columns = [NAMES.index(n) for n in names]
     xs, ys, runs, splits = [], [], [], []

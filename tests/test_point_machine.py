@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from dtsim.config import from_dict, to_dict
 from dtsim.dataset import make_run, run_splits, slots
 from dtsim.errors import UsageError
 from dtsim.physics import dcmotor
@@ -23,9 +24,10 @@ from dtsim.seeding import run_rng
 from dtsim.shards import iter_dataset, load_manifest, read_header, shard_paths
 from generators import REGISTRY
 from generators import point_machine as pm
-from generators.point_machine import ablation, batch, config, sequences, simulator, stiff
+from generators.point_machine import ablation, batch, config, simulator, stiff
 from generators.point_machine import degradation as deg
 from generators.point_machine import physics as ph
+from generators.point_machine.degradation import generator as sequences
 from generators.point_machine.features import FEATURE_NAMES, FEATURE_UNITS, detect_phases, features, smooth
 from generators.point_machine.lab import convergence
 from generators.point_machine.machine import build_machine
@@ -430,7 +432,12 @@ def test_variants_switch_off_their_artefacts():
 def test_the_ablation_record_must_match_the_switches():
     record = config.AblationConfig(variant="emi", off=("emi",), source="point_machine")
     off = dataclasses.replace(config.TINY.artefacts, emi=False)
-    assert dataclasses.replace(config.TINY, artefacts=off, ablation=record).ablation.off == ("emi",)
+    ablation_set = dataclasses.replace(config.TINY, artefacts=off, ablation=record)
+    assert ablation_set.ablation.off == ("emi",)
+    # stored only by an ablation set: every other dataset's stored config is what it was without the field
+    assert "ablation" not in to_dict(config.TINY) and to_dict(ablation_set)["ablation"]["off"] == ["emi"]
+    assert from_dict(config.Config, to_dict(ablation_set)) == ablation_set
+    assert from_dict(config.Config, to_dict(config.TINY)) == config.TINY
     with pytest.raises(ValueError, match="artefacts.emi, which is on"):
         dataclasses.replace(config.TINY, ablation=record)
     with pytest.raises(ValueError, match="not an artefact switch"):

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from dtsim.seeding import run_rng
-from generators.point_machine import batch, config, sequences, simulator, stiff
+from generators.point_machine import batch, config, simulator, stiff
 from generators.point_machine import degradation as deg
 from generators.point_machine import physics as ph
 from generators.point_machine.curves import Generator as CurveGenerator
+from generators.point_machine.degradation import generator as sequences
 from generators.point_machine.features import detect_phases, features
 from generators.point_machine.lab import convergence
 from generators.point_machine.scenario import draw_machine

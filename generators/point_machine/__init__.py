@@ -19,7 +19,7 @@ The data path, in the order a record is made:
 - ``features``: phase detection and the 12 features of Table 4;
 - ``curves``: this system's generator.
 
-Beside it: ``degradation`` (the other system's config and presets) with ``sequences`` (its generator), ``ablation``
+Beside it: ``degradation/`` (the other system: its config, presets and generator), ``ablation``
 (the Table 11 test sets: a dataset's test records regenerated with artefacts off, ``python -m generators
 ablation``), and ``lab/`` (studies of the model no dataset needs: the integrator convergence and the signature
 report, ``python -m generators.point_machine``). Importing this package imports no MuJoCo or numba.

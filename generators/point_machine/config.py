@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
+from dtsim.config import STORED_UNLESS_DEFAULT, check_fractions, check_interval, check_range, check_record_rate
 
 SYSTEM = "point_machine"
 CLASS_NAMES = ("C1_normal", "C2_friction", "C3_obstruction", "C4_electrical", "C5_misadjustment")
@@ -326,7 +326,7 @@ class Config(Plant):
         split_policy: ``chronological`` (the paper: every test record after every training record) or
             ``stratified`` (by class).
         classes: how the fault classes modify the nominal machine (Table 2).
-        ablation: what this dataset is as an artefact-ablation set (empty when it is not one).
+        ablation: what this dataset is as an artefact-ablation set (empty, and then not stored, when it is not one).
     """
 
     dataset_name: str = SYSTEM
@@ -335,7 +335,7 @@ class Config(Plant):
     split_fractions: tuple[float, float, float] = (0.70, 0.15, 0.15)
     split_policy: str = "chronological"
     classes: ClassConfig = field(default_factory=ClassConfig)
-    ablation: AblationConfig = field(default_factory=AblationConfig)
+    ablation: AblationConfig = field(default_factory=AblationConfig, metadata=STORED_UNLESS_DEFAULT)
 
     def __post_init__(self) -> None:
         """Validate."""

@@ -6,12 +6,14 @@ Constants of the arm that are not in the MJCF (MuJoCo has no joint speed limit) 
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from dtsim.config import check_fractions, check_interval, check_range, check_record_rate
+from dtsim.system import ClassInfo
 
 SYSTEM = "staubli_tx60"
 N_JOINTS = 6
@@ -163,10 +165,35 @@ class Config:
 
     @property
     def n_runs(self) -> int:
-        """Runs: ``runs_per_class`` of each class of the fault kind's class map (``faults.class_map``)."""
-        from generators.staubli_tx60.faults import class_map
-
+        """Runs: ``runs_per_class`` of each class of the fault kind's class map (:func:`class_map`)."""
         return len(class_map(self)) * self.runs_per_class
+
+
+def _lock(j: int) -> dict:
+    return {"kind": "joint_lock", "joint": JOINTS[j]}
+
+
+def class_map(config: Config) -> list[ClassInfo]:
+    """The label classes of ``config``'s fault kind, ids 0 .. n-1 (0 nominal)."""
+    fc = config.fault
+    faults: list[tuple[str, dict]] = []
+    if fc.kind == "lock_grid":
+        faults = [(f"J{j + 1}@{t:g}s", {**_lock(j), "onset_time": t})
+                  for j in range(N_JOINTS) for t in config.onset_times_s]
+    elif fc.kind == "lock_continuous":
+        faults = [(f"J{j + 1} lock", _lock(j)) for j in range(N_JOINTS)]
+    elif fc.kind == "partial":
+        for j in range(N_JOINTS):
+            faults += [(f"J{j + 1} friction x{f:g}", {"kind": "stiffening", "joint": JOINTS[j], "factor": f})
+                       for f in fc.stiffening_factors]
+            faults += [(f"J{j + 1} drive {100 * f:g}%", {"kind": "weak_drive", "joint": JOINTS[j], "drive_fraction": f})
+                       for f in fc.drive_fractions]
+    else:  # compound
+        faults = [(f"J{j + 1} lock", _lock(j)) for j in range(N_JOINTS)]
+        faults += [(f"J{a + 1}+J{b + 1} lock", {"kind": "compound_lock", "joints": [JOINTS[a], JOINTS[b]]})
+                   for a, b in itertools.combinations(range(N_JOINTS), 2)]
+    return [ClassInfo(0, "nominal", {"kind": "none"})] + [
+        ClassInfo(i, name, fault) for i, (name, fault) in enumerate(faults, start=1)]
 
 
 TINY = Config(runs_per_class=1, runs_per_shard=13)

@@ -1,4 +1,4 @@
-"""TX60 fault kinds: class maps, the per-run fault draw, the physics events and the per-step labels.
+"""TX60 fault kinds: the per-run fault draw, the physics events and the per-step labels (classes: ``config.class_map``).
 
 Every fault happens in the MuJoCo model at its onset (``simulator.Simulator.simulate``):
 
@@ -16,43 +16,15 @@ locks in time order and ``stages`` the two labelled stages (:func:`stages`), whi
 
 from __future__ import annotations
 
-import itertools
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dtsim.system import ClassInfo
-from generators.staubli_tx60.config import JOINTS, N_JOINTS
+from generators.staubli_tx60.config import JOINTS
 
 if TYPE_CHECKING:
     from generators.staubli_tx60.config import Config
-
-
-def _lock(j: int) -> dict:
-    return {"kind": "joint_lock", "joint": JOINTS[j]}
-
-
-def class_map(config: Config) -> list[ClassInfo]:
-    """The label classes of ``config``'s fault kind, ids 0 .. n-1 (0 nominal)."""
-    fc = config.fault
-    faults: list[tuple[str, dict]] = []
-    if fc.kind == "lock_grid":
-        faults = [(f"J{j + 1}@{t:g}s", {**_lock(j), "onset_time": t})
-                  for j in range(N_JOINTS) for t in config.onset_times_s]
-    elif fc.kind == "lock_continuous":
-        faults = [(f"J{j + 1} lock", _lock(j)) for j in range(N_JOINTS)]
-    elif fc.kind == "partial":
-        for j in range(N_JOINTS):
-            faults += [(f"J{j + 1} friction x{f:g}", {"kind": "stiffening", "joint": JOINTS[j], "factor": f})
-                       for f in fc.stiffening_factors]
-            faults += [(f"J{j + 1} drive {100 * f:g}%", {"kind": "weak_drive", "joint": JOINTS[j], "drive_fraction": f})
-                       for f in fc.drive_fractions]
-    else:  # compound
-        faults = [(f"J{j + 1} lock", _lock(j)) for j in range(N_JOINTS)]
-        faults += [(f"J{a + 1}+J{b + 1} lock", {"kind": "compound_lock", "joints": [JOINTS[a], JOINTS[b]]})
-                   for a, b in itertools.combinations(range(N_JOINTS), 2)]
-    return [ClassInfo(0, "nominal", {"kind": "none"})] + [
-        ClassInfo(i, name, fault) for i, (name, fault) in enumerate(faults, start=1)]
 
 
 def draw_fault(config: Config, info: ClassInfo, rng: np.random.Generator, dt: float) -> tuple[dict, list[dict]]:

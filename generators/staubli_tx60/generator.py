@@ -9,8 +9,8 @@ import numpy as np
 from dtsim.physics.mjcf import compiled_xml
 from dtsim.stability import bound_check, unstable_termination
 from dtsim.system import Channel, ClassInfo, Run, Slot
-from generators.staubli_tx60.config import JOINTS, N_JOINTS, RATED_SPEED_RAD_S, Config
-from generators.staubli_tx60.faults import class_map, draw_fault, stages, step_labels
+from generators.staubli_tx60.config import JOINTS, N_JOINTS, RATED_SPEED_RAD_S, Config, class_map
+from generators.staubli_tx60.faults import draw_fault, stages, step_labels
 from generators.staubli_tx60.simulator import EE, QD, SCENE, TAU, Q, Simulator
 from generators.staubli_tx60.trajectory import draw_trajectory
 

@@ -38,9 +38,10 @@ import numpy as np
 from dtsim.seeding import run_rng
 from generators.point_machine import config as curve_config
 from generators.point_machine import degradation as deg
-from generators.point_machine import sequences, simulator
+from generators.point_machine import simulator
 from generators.point_machine.config import Plant
 from generators.point_machine.curves import Generator as CurveGenerator
+from generators.point_machine.degradation import generator as sequences
 from generators.point_machine.features import FEATURE_NAMES, PHASE_BOUNDARIES, detect_phases, features
 from generators.point_machine.machine import reference_power
 from generators.point_machine.scenario import draw_machine

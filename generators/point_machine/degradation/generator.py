@@ -16,7 +16,7 @@ from dtsim.stability import is_unstable, unstable_termination
 from dtsim.system import Channel, ClassInfo, Run, Slot
 from generators.point_machine import batch, simulator
 from generators.point_machine.config import Plant
-from generators.point_machine.degradation import Config, WearConfig
+from generators.point_machine.degradation.config import Config, WearConfig
 from generators.point_machine.features import FEATURE_NAMES, FEATURE_UNITS
 from generators.point_machine.machine import Machine, build_machine, reference_power
 from generators.point_machine.scenario import (
