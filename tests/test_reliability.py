@@ -29,8 +29,8 @@ from generators.__main__ import main as generators_main
 REPO = Path(__file__).resolve().parent.parent
 REAL = preset(load_system(REGISTRY, "armpi_real"), "tiny")
 TX60 = preset(load_system(REGISTRY, "staubli_tx60"), "tiny")
-REC = (REPO / "generators/armpi_fpv/recorded/recordings/robot_digital_twin/condition_monitoring_matlab_ros/matlab_application/"
-       "collected_data/20240320_152031")
+REC = (REPO / "generators/armpi_fpv/recorded/recordings/robot_digital_twin/condition_monitoring_matlab_ros/"
+       "matlab_application/collected_data/20240320_152031")
 
 
 def _tree(root: Path) -> list[str]:
