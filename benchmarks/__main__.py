@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.memory import run_one
-from dtsim import versions
+from dtsim.storage import versions
 
 SYSTEMS = ("staubli_tx60", "point_machine", "armpi_fpv")
 #: Where the point machine study leaves its efficiency numbers (first found wins).

@@ -1,7 +1,7 @@
 """ArmPi FPV generator throughput against a bare ``mj_step`` loop of the same model, and the paper preset wall time.
 
-Public interfaces only: runs come from ``dtsim.dataset.make_run`` (as in the dataset), and the commands the bare
-loop replays from ``Simulator.session(..., keep_controls=True)``.
+Public interfaces only: runs come from ``dtsim.generation.dataset.make_run`` (as in the dataset), and the commands
+the bare loop replays from ``Simulator.session(..., keep_controls=True)``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from benchmarks.preset import paper_preset
-from dtsim.dataset import make_run
+from dtsim.generation.dataset import make_run
 from dtsim.seeding import run_rng
 from generators import armpi_fpv as arm
 from generators.armpi_fpv.kinematics import JOINTS, REST_UNITS, units_to_q

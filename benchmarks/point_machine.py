@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from dtsim.dataset import run_splits, slots
+from dtsim.generation.dataset import run_splits, slots
 from dtsim.seeding import run_rng
 from generators import point_machine as pm
 from generators.point_machine import degradation, simulator

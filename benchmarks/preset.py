@@ -7,8 +7,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dtsim.dataset import generate
-from dtsim.shards import load_manifest
+from dtsim.generation.dataset import generate
+from dtsim.storage.shards import load_manifest
 from generators import REGISTRY
 
 

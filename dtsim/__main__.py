@@ -32,7 +32,7 @@ LAZY_COMMANDS = {
 
 
 def _info(path: Path) -> None:
-    from dtsim.shards import load_manifest, read_header, shard_paths
+    from dtsim.storage.shards import load_manifest, read_header, shard_paths
 
     shards = shard_paths(path) if path.is_dir() else [path]
     header = read_header(shards[0])
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValidationError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
-    from dtsim.shards import validate_dataset, validate_shard
+    from dtsim.storage.shards import validate_dataset, validate_shard
 
     if not args.path.exists():
         print(f"error: {args.path} does not exist", file=sys.stderr)

@@ -1,11 +1,11 @@
 """Run the generation on a Dask cluster through joblib's dask backend (dask.distributed).
 
-The engine (:mod:`dtsim.dataset`) is the same as locally: the client plans the shards, each Dask task is one
-:class:`~dtsim.dataset.ShardTask` (small and picklable), the worker that runs it builds its own MuJoCo model and
-writes its own shard into the output folder, which therefore must be on storage that the client and every worker
-see at the same path; the client collects the manifest entries and writes ``manifest.json``. Because every run's
-random stream depends on the root seed and the run index only (never on the worker or the order of completion),
-the arrays are identical to a local run with the same seed.
+The engine (:mod:`dtsim.generation.dataset`) is the same as locally: the client plans the shards, each Dask task is one
+:class:`~dtsim.generation.dataset.ShardTask` (small and picklable), the worker that runs it builds its own MuJoCo model
+and writes its own shard into the output folder, which therefore must be on storage that the client and every worker see
+at the same path; the client collects the manifest entries and writes ``manifest.json``. Because every run's random
+stream depends on the root seed and the run index only (never on the worker or the order of completion), the arrays are
+identical to a local run with the same seed.
 
 A worker lost mid-task (killed, out of memory, node gone) is survived: the scheduler reschedules its task on
 another worker (up to ``distributed.scheduler.allowed-failures`` times), and a shard is only ever visible under
@@ -82,7 +82,7 @@ _CHECKED = ("dtsim", "git_commit", "mujoco", "numpy", "h5py", "python")
 
 
 def _worker_versions() -> dict[str, object]:
-    from dtsim import versions
+    from dtsim.storage import versions
 
     return versions.collect()
 
@@ -92,7 +92,7 @@ def check_workers(client: object, local: dict[str, object]) -> None:
 
     Args:
         client: connected ``distributed.Client``.
-        local: this machine's :func:`dtsim.versions.collect`.
+        local: this machine's :func:`dtsim.storage.versions.collect`.
 
     Raises:
         UsageError: a worker's dtsim, git commit, MuJoCo, NumPy, h5py or Python version differs from ``local``,
@@ -129,7 +129,7 @@ def compare_datasets(a: Path, b: Path, arrays_only: bool = False) -> tuple[list[
     import h5py
     import numpy as np
 
-    from dtsim.manifest import SHARD_GLOB
+    from dtsim.storage.manifest import SHARD_GLOB
 
     def raw(value: object) -> object:
         return value.tobytes() if isinstance(value, np.ndarray) else value
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    from dtsim.manifest import SHARD_GLOB
+    from dtsim.storage.manifest import SHARD_GLOB
 
     parser = argparse.ArgumentParser(prog="python -m dtsim.cluster",
                                      description="Compare two dataset folders (e.g. a Dask and a local run).")

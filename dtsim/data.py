@@ -35,7 +35,7 @@ import torch
 from torch.utils.data import Dataset
 
 from dtsim.errors import UsageError, ValidationError
-from dtsim.shards import RunRecord, read_header, read_run_group, shard_paths
+from dtsim.storage.shards import RunRecord, read_header, read_run_group, shard_paths
 from dtsim.system import SPLITS
 
 LABEL_RULES = ("last", "majority")
@@ -165,7 +165,7 @@ class ShardDataset(Dataset):
             run, or a shuffled epoch over a split that fits, read each run once.
 
     Attributes:
-        header: the dataset header (``dtsim.shards.read_header``), ``channels``: the selected names, ``units``:
+        header: the dataset header (``dtsim.storage.shards.read_header``), ``channels``: the selected names, ``units``:
         theirs, ``classes``: the class table, ``runs``: (n_runs,) ``RUN_DTYPE`` rows of the selected runs,
         ``index``: (len,) ``ITEM_DTYPE`` rows, ``standardisation``: the Standardisation or None.
 

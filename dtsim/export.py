@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dtsim.errors import UsageError
-from dtsim.preflight import check_output
+from dtsim.storage.preflight import check_output
 from dtsim.system import SPLITS
 
 if TYPE_CHECKING:
@@ -53,7 +53,7 @@ def dataset_shards(path: Path) -> tuple[list[Path], dict[str, Any] | None]:
         UsageError: the path does not exist, or is a folder without a readable ``manifest.json``.
     """
     from dtsim.errors import ValidationError
-    from dtsim.shards import load_manifest, shard_paths
+    from dtsim.storage.shards import load_manifest, shard_paths
 
     path = Path(path)
     if not path.exists():
@@ -72,8 +72,8 @@ def dataset_shards(path: Path) -> tuple[list[Path], dict[str, Any] | None]:
 
 
 def shard_header(shard: Path) -> dict[str, Any]:
-    """:func:`dtsim.shards.read_header` of ``shard``, an unreadable shard raising UsageError."""
-    from dtsim.shards import read_header
+    """:func:`dtsim.storage.shards.read_header` of ``shard``, an unreadable shard raising UsageError."""
+    from dtsim.storage.shards import read_header
 
     try:
         return read_header(shard)
@@ -137,7 +137,7 @@ def shard_table(shard: Path, header: dict[str, Any], schema: pa.Schema) -> pa.Ta
     """One shard as an Arrow table of ``schema``: its runs in run-index order, one row per step."""
     import pyarrow as pa
 
-    from dtsim.shards import iter_shard
+    from dtsim.storage.shards import iter_shard
 
     runs = list(iter_shard(shard))
     if not runs:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from dtsim.errors import UsageError
-from dtsim.preflight import check_output
+from dtsim.storage.preflight import check_output
 
 WIDTH_IN = 11.0
 PANEL_IN = 2.0
@@ -78,13 +78,13 @@ def fault_intervals(step_class: np.ndarray, time: np.ndarray, dt: float) -> list
 
 
 def find_run(dataset: Path, run_index: int) -> tuple[dict[str, Any], Any]:
-    """The header and the :class:`~dtsim.shards.RunRecord` of run ``run_index`` of a dataset folder or shard.
+    """The header and the :class:`~dtsim.storage.shards.RunRecord` of run ``run_index`` of a dataset folder or shard.
 
     Raises:
         UsageError: the dataset is missing or unreadable, or holds no run ``run_index``.
     """
     from dtsim.export import dataset_shards, shard_header
-    from dtsim.shards import find_run as find_in_shards
+    from dtsim.storage.shards import find_run as find_in_shards
 
     shards, manifest = dataset_shards(dataset)
     found = find_in_shards(shards, run_index)
@@ -99,8 +99,8 @@ def plot_run(header: dict[str, Any], record: Any) -> Any:
     """Draw one run.
 
     Args:
-        header: :func:`dtsim.shards.read_header` of its shard.
-        record: the run (:class:`dtsim.shards.RunRecord`): time (n_steps,) s, channels (n_steps, n_channels).
+        header: :func:`dtsim.storage.shards.read_header` of its shard.
+        record: the run (:class:`dtsim.storage.shards.RunRecord`): time (n_steps,) s, channels (n_steps, n_channels).
 
     Returns:
         The ``matplotlib.figure.Figure`` (Agg canvas); its channel panels are ``fig.axes[:-1]``, the class panel

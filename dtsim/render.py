@@ -5,7 +5,7 @@ at the ``home`` keyframe (or ``qpos0``), couples mimic joints by the model's act
 ``mj_forward`` and renders with ``mujoco.Renderer`` (``MUJOCO_GL=egl`` when unset). Fault steps get a red border;
 a timeline strip shows the fault intervals. ``--compare-nominal`` adds the run regenerated without its fault (the
 generator's optional ``nominal_twin``): that needs the system, so the caller hands the registry table in, as
-:func:`dtsim.dataset.generate` is handed it (``python -m generators render`` does; dtsim imports no system).
+:func:`dtsim.generation.dataset.generate` is handed it (``python -m generators render`` does; dtsim imports no system).
 
 Examples:
     python -m dtsim render data/staubli_tx60 --run 12 --out run.mp4
@@ -27,7 +27,7 @@ import numpy as np
 
 from dtsim.errors import UsageError, ValidationError
 from dtsim.frames import Look, Replayer, mark, mujoco_with_gl, timeline
-from dtsim.preflight import check_output
+from dtsim.storage.preflight import check_output
 from dtsim.system import NO_MODEL
 
 SUFFIXES = (".mp4", ".gif")
@@ -43,7 +43,7 @@ NEEDS_REGISTRY = ("--compare-nominal regenerates the run, so it needs the system
 
 def _find_run(dataset: Path, run_index: int) -> tuple[Path, Any]:
     """(shard path, RunRecord) of run ``run_index`` in a dataset folder or a shard file."""
-    from dtsim.shards import find_run, shard_paths
+    from dtsim.storage.shards import find_run, shard_paths
 
     if not dataset.exists():
         raise UsageError(f"{dataset} does not exist")
@@ -74,7 +74,7 @@ def nominal_twin(registry: Mapping[str, str] | None, header: dict, record: Any) 
         record: the recorded run (``RunRecord``).
     """
     from dtsim.config import from_dict
-    from dtsim.dataset import run_splits, slots
+    from dtsim.generation.dataset import run_splits, slots
     from dtsim.seeding import run_rng
 
     module = _system_module(registry, header["system"])
@@ -107,7 +107,7 @@ def _writer(path: Path, fps: float) -> Any:
 def _views(dataset: Path, run_index: int, registry: Mapping[str, str] | None,
            compare_nominal: bool) -> tuple[dict, dict, list[tuple]]:
     """(header, replay, views) of a run: one (positions (n, n_joints), step_class (n,)) per view, the run's first."""
-    from dtsim.shards import read_header
+    from dtsim.storage.shards import read_header
 
     shard, record = _find_run(dataset, run_index)
     header = read_header(shard)

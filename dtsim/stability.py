@@ -3,7 +3,7 @@
 A generator whose run is not physically trustworthy (MuJoCo warned: NaN, Inf or huge accelerations; or a quantity
 left its physically possible range: a rod beyond its stroke, a joint faster than its drive can turn it) returns the
 run as it is, arrays untouched, with ``termination = unstable_termination([...messages...])``. The engine
-(:mod:`dtsim.dataset`) also marks every run with non-finite channels, counts unstable runs per shard in
+(:mod:`dtsim.generation.dataset`) also marks every run with non-finite channels, counts unstable runs per shard in
 the manifest (``n_unstable``) and fails the generation unless ``--allow-unstable``; ``validate`` counts them.
 
 ``mujoco`` is imported only inside the functions that need it (the studies import ``dtsim`` without MuJoCo).

@@ -8,7 +8,7 @@ A *system* is a module (or package) registered in ``generators/__init__.py`` tha
   ``make datasets`` builds;
 - ``Generator``: constructed from a ``Config``, building nothing heavy, and satisfying :class:`Generator`.
 
-The engine (:mod:`dtsim.dataset`) plans the runs: it decides every run's split (by the generator's
+The engine (:mod:`dtsim.generation.dataset`) plans the runs: it decides every run's split (by the generator's
 ``split_policy``) and hands each run a :class:`Slot`, so no generator recomputes a split. The generator owns the
 physics and returns :class:`Run` objects; the engine owns seeding, writing, parallelism and progress.
 :func:`check_system` checks a module against this contract; the tests run it over the whole registry.

@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             from generators.point_machine import ablation
 
             return ablation.cli_main(args)
-        from dtsim.dataset import generate
+        from dtsim.generation.dataset import generate
 
         if args.resume and args.overwrite:
             raise UsageError("--resume and --overwrite exclude each other")

@@ -10,7 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 import pytest  # noqa: E402
 
 import dtsim.physics  # noqa: E402, F401  (no MUJOCO_LOG.TXT in the working directory from any test)
-from dtsim.dataset import generate  # noqa: E402
+from dtsim.generation.dataset import generate  # noqa: E402
 from dtsim.registry import load_system, preset  # noqa: E402
 from generators import REGISTRY  # noqa: E402
 

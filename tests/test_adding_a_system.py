@@ -17,10 +17,10 @@ from test_registry import SEED, SYSTEM_CHECKS
 
 from dtsim.__main__ import main as dtsim_main
 from dtsim.data import ShardDataset
-from dtsim.dataset import generate
+from dtsim.generation.dataset import generate
 from dtsim.registry import load_system, preset
 from dtsim.render import nominal_twin
-from dtsim.shards import iter_dataset, read_header, shard_paths
+from dtsim.storage.shards import iter_dataset, read_header, shard_paths
 from dtsim.system import check_system
 from generators import REGISTRY
 

@@ -19,10 +19,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from dtsim.dataset import make_run
 from dtsim.errors import UsageError
+from dtsim.generation.dataset import make_run
 from dtsim.physics import thermal
-from dtsim.shards import iter_dataset, read_header, shard_paths
+from dtsim.storage.shards import iter_dataset, read_header, shard_paths
 from dtsim.system import NO_MODEL, Slot
 from generators import armpi_fpv as arm
 from generators.armpi_fpv import faults, kinematics, servo_model

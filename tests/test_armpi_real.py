@@ -156,8 +156,8 @@ def test_normal_runs_are_the_runs_without_a_label():
 
 
 def test_eq1_on_real_runs_injects_in_the_test_runs_only(tmp_path):
-    from dtsim.dataset import generate
-    from dtsim.shards import iter_dataset
+    from dtsim.generation.dataset import generate
+    from dtsim.storage.shards import iter_dataset
     from generators import REGISTRY
     from generators.armpi_fpv.recorded import real
 

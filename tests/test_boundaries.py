@@ -182,7 +182,7 @@ def _as_main(module: str, *argv: str) -> str:
 def test_light_entry_points_import_no_heavy_dependency(tiny_datasets):
     """A process that reads or lists never loads torch, pyarrow or matplotlib (the consumers import them lazily)."""
     assert _loaded("import sys, generators") == []  # the registry table imports no system
-    assert _loaded("import sys, dtsim.shards, dtsim.export, dtsim.plot, dtsim.render") == []
+    assert _loaded("import sys, dtsim.storage.shards, dtsim.export, dtsim.plot, dtsim.render") == []
     assert _loaded(_as_main("dtsim", "validate", str(tiny_datasets["staubli_tx60"]))) == []
     assert not set(_loaded(_as_main("generators", "list"))) & set(HEAVY)
 

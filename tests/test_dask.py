@@ -18,10 +18,10 @@ from test_dataset import _assert_same_arrays, _manifest_shards
 from dtsim import config as cfg
 from dtsim.cluster import compare_datasets
 from dtsim.cluster import main as cluster_main
-from dtsim.dataset import generate
 from dtsim.errors import UsageError
+from dtsim.generation.dataset import generate
 from dtsim.registry import load_system, preset
-from dtsim.shards import validate_dataset
+from dtsim.storage.shards import validate_dataset
 from generators import REGISTRY
 from generators.__main__ import main as cli
 

@@ -15,7 +15,7 @@ from torch.utils.data import DataLoader
 
 from dtsim.data import ShardDataset, Standardisation, window_labels, window_starts
 from dtsim.errors import UsageError
-from dtsim.shards import ShardHeader, iter_dataset, sha256_file, validate_dataset, write_shard
+from dtsim.storage.shards import ShardHeader, iter_dataset, sha256_file, validate_dataset, write_shard
 from dtsim.system import Channel, ClassInfo, Extra, Run
 from training import gru_classifier as gc
 from training.lstm_twin import data as twin_data

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from dtsim import config as cfg
-from dtsim.dataset import assign_splits, generate
 from dtsim.errors import UsageError
+from dtsim.generation.dataset import assign_splits, generate
 from dtsim.registry import load_system, preset
-from dtsim.shards import iter_dataset, validate_dataset
+from dtsim.storage.shards import iter_dataset, validate_dataset
 from generators import REGISTRY
 
 REPO = Path(__file__).resolve().parent.parent
@@ -103,7 +103,7 @@ def test_killed_generation_resumes_to_the_uninterrupted_result(tmp_path):
 
 def test_a_partial_file_left_by_a_killed_writer_is_removed(tmp_path, monkeypatch):
     """A worker killed mid-write leaves ``shard_*.partial``; the finished dataset must not keep it."""
-    from dtsim import dataset
+    from dtsim.generation import dataset
 
     run_shards = dataset._run_shards
 
@@ -152,7 +152,7 @@ def test_validate_shard_catches_broken_label_invariants(tiny_datasets, tmp_path)
         group = f["runs"][sorted(f["runs"])[1]]  # run 1: a fault run
         labels = group["labels/step_class"]
         labels[...] = 0
-    from dtsim.shards import validate_shard
+    from dtsim.storage.shards import validate_shard
 
     assert any("not labelled" in p for p in validate_shard(shard))
 

@@ -15,7 +15,7 @@ import pytest
 
 from dtsim.export import export
 from dtsim.plot import channel_panels, figure_pixels, find_run, plot_run, save
-from dtsim.shards import iter_dataset, read_header, shard_paths
+from dtsim.storage.shards import iter_dataset, read_header, shard_paths
 
 REPO = Path(__file__).resolve().parent.parent
 

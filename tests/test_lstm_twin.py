@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from dtsim.shards import ShardHeader, sha256_file, shard_paths, validate_dataset, write_shard
+from dtsim.storage.shards import ShardHeader, sha256_file, shard_paths, validate_dataset, write_shard
 from dtsim.system import Channel, ClassInfo, Extra, Run
 from training.lstm_twin import cli, data, detection, models, rpu
 from training.lstm_twin.config import Config

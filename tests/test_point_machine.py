@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from dtsim.config import from_dict, to_dict
-from dtsim.dataset import make_run, run_splits, slots
 from dtsim.errors import UsageError
+from dtsim.generation.dataset import make_run, run_splits, slots
 from dtsim.physics import dcmotor
 from dtsim.seeding import run_rng
-from dtsim.shards import iter_dataset, load_manifest, read_header, shard_paths
+from dtsim.storage.shards import iter_dataset, load_manifest, read_header, shard_paths
 from generators import REGISTRY
 from generators import point_machine as pm
 from generators.point_machine import ablation, batch, config, simulator, stiff

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from dtsim.dataset import generate
+from dtsim.generation.dataset import generate
 from dtsim.registry import load_system, preset
-from dtsim.shards import iter_dataset, load_manifest, read_header, shard_paths, validate_dataset
+from dtsim.storage.shards import iter_dataset, load_manifest, read_header, shard_paths, validate_dataset
 from generators import REGISTRY
 from generators import __main__ as gen_cli
 from generators.point_machine.ablation import make_ablation_sets

@@ -17,9 +17,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from dtsim.dataset import make_run
+from dtsim.generation.dataset import make_run
 from dtsim.registry import load_system, preset
-from dtsim.shards import iter_dataset, read_header, shard_paths, validate_dataset
+from dtsim.storage.shards import iter_dataset, read_header, shard_paths, validate_dataset
 from dtsim.system import NO_MODEL, check_system
 from generators import REGISTRY
 

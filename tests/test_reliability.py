@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from dtsim import config as cfg
-from dtsim import dataset as ds
-from dtsim.dataset import generate
 from dtsim.errors import UnstableError, UsageError
-from dtsim.lock import LOCK_NAME, DatasetLock
-from dtsim.manifest import schema_problems
+from dtsim.generation import dataset as ds
+from dtsim.generation.dataset import generate
 from dtsim.registry import load_system, preset
-from dtsim.shards import iter_dataset, read_header, shard_paths, validate_dataset
+from dtsim.storage.lock import LOCK_NAME, DatasetLock
+from dtsim.storage.manifest import schema_problems
+from dtsim.storage.shards import iter_dataset, read_header, shard_paths, validate_dataset
 from generators import REGISTRY
 from generators.__main__ import main as generators_main
 
@@ -203,8 +203,8 @@ def test_resume_without_manifest_takes_the_seed_from_the_shards_or_refuses(real,
 def test_a_second_writer_is_refused_and_the_lock_dies_with_its_holder(real, tmp_path):
     folder = _copy(real, tmp_path)
     before = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
-    code = f"from dtsim.lock import DatasetLock; DatasetLock({str(folder)!r}).acquire(); print('held', flush=True); " \
-           "import time; time.sleep(60)"
+    code = (f"from dtsim.storage.lock import DatasetLock; DatasetLock({str(folder)!r}).acquire(); "
+            "print('held', flush=True); import time; time.sleep(60)")
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=REPO)
     try:
         assert holder.stdout.readline().strip() == "held"
@@ -238,7 +238,7 @@ def test_two_overwrite_writers_at_once_one_is_refused(real, tmp_path):
 
 
 def test_full_disk_is_one_line_removes_partials_and_resumes(tmp_path, monkeypatch, capsys):
-    from dtsim import shards
+    from dtsim.storage import shards
 
     real_write = shards._write_file
 

@@ -14,12 +14,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from dtsim.dataset import make_run
 from dtsim.errors import UsageError
 from dtsim.frames import Look
+from dtsim.generation.dataset import make_run
 from dtsim.registry import load_system, preset
 from dtsim.render import nominal_twin, render_run
-from dtsim.shards import find_run, iter_shard, read_header, shard_paths
+from dtsim.storage.shards import find_run, iter_shard, read_header, shard_paths
 from dtsim.system import NO_MODEL
 from generators import REGISTRY
 

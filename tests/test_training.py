@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from dtsim.shards import read_header, shard_paths
+from dtsim.storage.shards import read_header, shard_paths
 from training.gru_classifier import classifier as gc
 
 

@@ -14,10 +14,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from dtsim.dataset import generate
+from dtsim.generation.dataset import generate
 from dtsim.physics.kinematics import opw_ik
 from dtsim.seeding import run_rng
-from dtsim.shards import iter_dataset, validate_dataset, validate_shard
+from dtsim.storage.shards import iter_dataset, validate_dataset, validate_shard
 from generators import REGISTRY
 from generators import staubli_tx60 as tx
 from generators.staubli_tx60.lab.figure import tool_path

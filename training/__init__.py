@@ -1,1 +1,1 @@
-"""Training code of the studies; reads shards only through ``dtsim.shards`` and never imports mujoco."""
+"""Training code of the studies; reads shards only through ``dtsim.storage.shards`` and never imports mujoco."""

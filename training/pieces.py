@@ -75,7 +75,7 @@ def device_record(device: torch.device) -> dict[str, Any]:
 
 
 def _cpu_name() -> str:
-    from dtsim import versions
+    from dtsim.storage import versions
 
     return versions.cpu_model()
 

@@ -108,7 +108,7 @@ def _datasets_table(data: Path, q: str) -> str:
 
 
 def _versions() -> list[list[str]]:
-    from dtsim import versions
+    from dtsim.storage import versions
 
     out = dict(versions.collect())
     for package in ("torch", "sklearn", "imblearn", "joblib"):
@@ -152,7 +152,7 @@ def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece], studi
         pieces: the pieces of the pieces table.
         studies: the studies reported (default: every study of ``training.studies.STUDIES``).
     """
-    from dtsim import versions
+    from dtsim.storage import versions
 
     studies = all_studies() if studies is None else studies
     q = "QUICK " if quick else ""

@@ -2,8 +2,8 @@
 
 Every artefact is drawn whether or not it is switched on (``scenario``), so a record regenerated with the same seed
 and one artefact off differs from the original only by that artefact. A set is the run range covering the test
-records of a dataset, made by :func:`dtsim.dataset.generate` with ``runs=(start, stop)`` (each run keeps its seed,
-shard and split), into ``<out_root>/<variant>_off-<start>-<stop>``; a finished set is reused.
+records of a dataset, made by :func:`dtsim.generation.dataset.generate` with ``runs=(start, stop)`` (each run keeps
+its seed, shard and split), into ``<out_root>/<variant>_off-<start>-<stop>``; a finished set is reused.
 
 A set says what it is in its own config (``ablation``, :class:`~generators.point_machine.config.AblationConfig`,
 stored in its manifest): its variant, the artefacts it switched off, its source dataset and how many of the
@@ -27,7 +27,7 @@ import numpy as np
 
 from dtsim import config as cfg
 from dtsim.errors import UsageError
-from dtsim.shards import MANIFEST, load_manifest, shard_paths
+from dtsim.storage.shards import MANIFEST, load_manifest, shard_paths
 from generators.point_machine.config import AblationConfig
 
 #: The six switchable artefacts of the paper's Table 3 (``ArtefactConfig`` flags).
@@ -106,7 +106,7 @@ def make_ablation_sets(dataset_dir: Path, variants: list[str] | tuple[str, ...],
     Raises:
         UsageError: an unknown variant, a dataset without artefacts or test records, or a stale set in the way.
     """
-    from dtsim.dataset import generate
+    from dtsim.generation.dataset import generate
     from dtsim.registry import load_system
     from generators import REGISTRY
 

@@ -39,10 +39,10 @@ from sklearn.preprocessing import StandardScaler
 from torch import nn
 from tqdm import tqdm
 
-from dtsim import versions
 from dtsim.data import ShardDataset, window_labels
-from dtsim.manifest import check_study_dataset, check_study_output
-from dtsim.shards import load_manifest, read_header, shard_paths
+from dtsim.storage import versions
+from dtsim.storage.manifest import check_study_dataset, check_study_output
+from dtsim.storage.shards import load_manifest, read_header, shard_paths
 from training import pieces
 from training.gru_classifier.metrics import _grouped_accuracy, _location_accuracy, score_predictions, write_summary
 from training.gru_classifier.paper import PAPER

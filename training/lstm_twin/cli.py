@@ -32,7 +32,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from dtsim.manifest import check_study_dataset, check_study_output
+from dtsim.storage.manifest import check_study_dataset, check_study_output
 from training import pieces
 from training.lstm_twin import report
 from training.lstm_twin.config import EXPERIMENTS, LINEAR_RPU_REFERENCE, PAPER_RPU, Config, parse_set

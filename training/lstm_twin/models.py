@@ -9,8 +9,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from dtsim import versions
-from dtsim.shards import load_manifest
+from dtsim.storage import versions
+from dtsim.storage.shards import load_manifest
 from training.lstm_twin import rpu
 from training.lstm_twin.config import Config
 from training.lstm_twin.data import Standardiser

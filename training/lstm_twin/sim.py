@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from dtsim.data import SPLITS
-from dtsim.shards import load_manifest
+from dtsim.storage.shards import load_manifest
 from training import pieces
 from training.lstm_twin import evaluate, report, rpu
 from training.lstm_twin.config import PAPER_RPU, Config

@@ -45,7 +45,7 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 
 from dtsim.errors import ValidationError
-from dtsim.manifest import check_study_dataset, check_study_output
+from dtsim.storage.manifest import check_study_dataset, check_study_output
 from training.pieces import is_current, resolve_device, set_threads, write_json
 from training.point_machine.ablation import check_ablation_inputs, run_ablation
 from training.point_machine.config import EXPERIMENTS, PROFILES, Config

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from dtsim.errors import ValidationError
-from dtsim.shards import MANIFEST, load_manifest
+from dtsim.storage.shards import MANIFEST, load_manifest
 from training.pieces import write_json
 from training.point_machine.config import Config
 from training.point_machine.data import load_curves

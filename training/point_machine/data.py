@@ -23,7 +23,7 @@ import numpy as np
 from imblearn.over_sampling import SMOTE, RandomOverSampler
 
 from dtsim.data import SPLITS, ShardDataset, window_starts
-from dtsim.shards import MANIFEST, read_header, shard_paths
+from dtsim.storage.shards import MANIFEST, read_header, shard_paths
 
 
 @dataclass
@@ -140,7 +140,7 @@ def load_curves(dataset_dir: Path, cache_dir: Path, n_samples: int = 4000) -> Cu
 
 
 def extra_columns(header: dict, name: str, dataset_dir: Path) -> tuple[list[str], list[str]]:
-    """Column names and units of ``extras/<name>`` as the shard header declares them (``dtsim.shards.read_header``).
+    """Column names and units of ``extras/<name>`` as the shard header declares them (``storage.shards.read_header``).
 
     Args:
         header: a shard header.

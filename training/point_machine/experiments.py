@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from sklearn.preprocessing import StandardScaler
 
-from dtsim import versions
+from dtsim.storage import versions
 from training.pieces import write_json
 from training.point_machine import classical
 from training.point_machine import train as deep

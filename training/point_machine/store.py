@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dtsim.shards import load_manifest
+from dtsim.storage.shards import load_manifest
 from training.point_machine.config import Config
 from training.point_machine.data import manifest_sha
 

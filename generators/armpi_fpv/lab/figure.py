@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dtsim.dataset import make_run
+from dtsim.generation.dataset import make_run
 from dtsim.plot import save
 from generators.armpi_fpv.config import Config, FaultConfig
 from generators.armpi_fpv.generator import Generator

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dtsim.dataset import make_run, run_splits
+from dtsim.generation.dataset import make_run, run_splits
 from generators.armpi_fpv import servo_model
 from generators.armpi_fpv.config import PRESETS, Config
 from generators.armpi_fpv.generator import Generator

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import median_filter
 
-from dtsim.shards import iter_dataset, read_header, shard_paths
+from dtsim.storage.shards import iter_dataset, read_header, shard_paths
 from generators.point_machine.config import CLASS_NAMES
 from generators.point_machine.features import FEATURE_NAMES, smooth
 

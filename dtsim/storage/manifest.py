@@ -2,7 +2,7 @@
 
 ``validate`` never trusts the manifest: the manifest's system, config, root seed, run counts, run ranges and label
 counts must be what the shards hold, its shard list must be exactly the shard files on disk, and nothing else may
-lie in the folder (:data:`dtsim.lock.LOCK_NAME` excepted). The layout is in docs/shards.md.
+lie in the folder (:data:`dtsim.storage.lock.LOCK_NAME` excepted). The layout is in docs/shards.md.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import h5py
 import numpy as np
 
 from dtsim.errors import ValidationError
-from dtsim.lock import LOCK_NAME
-from dtsim.preflight import NAME_PATTERN
 from dtsim.stability import is_unstable
+from dtsim.storage.lock import LOCK_NAME
+from dtsim.storage.preflight import NAME_PATTERN
 
 #: The names and versions on disk, each defined here once (docs/shards.md).
 MANIFEST = "manifest.json"
@@ -82,7 +82,7 @@ def _typed(body: dict, spec: dict, where: str) -> list[str]:
 
 
 #: Every key a manifest may have (``runs``, ``allow_unstable`` optional), of a shard entry (``n_unstable``
-#: optional), of its label counts, and of ``versions`` (dtsim.versions.collect): anything else is damage.
+#: optional), of its label counts, and of ``versions`` (dtsim.storage.versions.collect): anything else is damage.
 TOP_KEYS = frozenset({"schema", "schema_version", *_TOP, "versions", "runs", "allow_unstable"})
 ENTRY_KEYS = frozenset({*_ENTRY, "n_unstable"})
 LABEL_KEYS = frozenset({"runs", "steps"})
@@ -98,7 +98,8 @@ def schema_problems(manifest: dict[str, Any]) -> list[str]:
     """The manifest's own schema: keys (no unknown ones), types, shard entries and their sums (empty when it holds).
 
     ``dataset`` must be a plain folder name but need not be the folder's (a dataset may be copied under another
-    name); ``versions`` may hold only the keys :func:`dtsim.versions.collect` writes, its values are not checked.
+    name); ``versions`` may hold only the keys :func:`dtsim.storage.versions.collect` writes, its values are not
+    checked.
     """
     problems = _unknown(manifest, TOP_KEYS, "manifest")
     if manifest.get("schema") != MANIFEST_SCHEMA:
@@ -236,7 +237,7 @@ def check_study_dataset(path: Path, systems: tuple[str, ...], option: str = "--d
 def check_study_output(path: Path, option: str = "--out") -> None:
     """Raise ValueError (one line naming ``option``) unless ``path`` is, or can be made, a writable folder."""
     from dtsim.errors import UsageError
-    from dtsim.preflight import check_output
+    from dtsim.storage.preflight import check_output
 
     try:
         check_output(Path(path))

@@ -9,10 +9,10 @@ Locally the workers are joblib (loky) processes; with ``scheduler="tcp://HOST:PO
 cluster through joblib's dask backend (:mod:`dtsim.cluster`), one shard per Dask task, the workers writing into
 the output folder on shared storage. The output does not depend on where or in which order the shards were made.
 
-Before anything is created every input is checked (:mod:`dtsim.preflight`); the dataset folder is then made and
-locked (:mod:`dtsim.lock`: one writer per folder), its state decided under the lock (:mod:`dtsim.resume`), and runs
-whose physics broke down are counted and refused unless allowed (:mod:`dtsim.stability`). docs/shards.md has the
-rules.
+Before anything is created every input is checked (:mod:`dtsim.storage.preflight`); the dataset folder is then made and
+locked (:mod:`dtsim.storage.lock`: one writer per folder), its state decided under the lock
+(:mod:`dtsim.generation.resume`), and runs whose physics broke down are counted and refused unless allowed
+(:mod:`dtsim.stability`). docs/shards.md has the rules.
 """
 
 from __future__ import annotations
@@ -29,15 +29,16 @@ from joblib import Parallel, delayed
 from tqdm import tqdm
 
 from dtsim import config as cfg
-from dtsim import resume as disk
-from dtsim import seeding, versions
+from dtsim import seeding
 from dtsim.errors import UsageError, ValidationError, machine_error
-from dtsim.lock import DatasetLock
-from dtsim.manifest import MANIFEST, MANIFEST_SCHEMA, MANIFEST_SCHEMA_VERSION, shard_file
-from dtsim.preflight import check_dataset_name, check_output, check_seed, missing_parents
+from dtsim.generation import resume as disk
 from dtsim.registry import load_system
-from dtsim.shards import ShardHeader, sha256_file, validate_dataset, write_shard
 from dtsim.stability import is_unstable, nonfinite_checks, quiet_mujoco_log, unstable_termination
+from dtsim.storage import versions
+from dtsim.storage.lock import DatasetLock
+from dtsim.storage.manifest import MANIFEST, MANIFEST_SCHEMA, MANIFEST_SCHEMA_VERSION, shard_file
+from dtsim.storage.preflight import check_dataset_name, check_output, check_seed, missing_parents
+from dtsim.storage.shards import ShardHeader, sha256_file, validate_dataset, write_shard
 from dtsim.system import SPLITS, Slot
 
 __all__ = ["MANIFEST", "check_writable", "generate", "make_run", "make_shard", "plan", "shard_file"]
@@ -276,7 +277,7 @@ def generate(
     """Generate the dataset of ``system_name`` with ``config`` into ``out_root/<dataset name>``.
 
     Everything is checked before anything is created (arguments, dataset name, seed, output path, the generator's
-    sources); then the folder is made and locked (:class:`dtsim.lock.DatasetLock`: a second writer is refused).
+    sources); then the folder is made and locked (:class:`dtsim.storage.lock.DatasetLock`: a second writer is refused).
     A fresh generation that fails removes what it wrote, except after an error of the machine (disk full,
     permission lost) or an interrupt, which keep the finished shards for ``--resume``.
 

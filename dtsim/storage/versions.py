@@ -12,7 +12,7 @@ import numpy as np
 
 import dtsim
 
-_REPO = Path(__file__).resolve().parent.parent
+_REPO = Path(dtsim.__file__).resolve().parent.parent  # the checkout around the dtsim package
 
 
 def _git(*args: str) -> str | None:

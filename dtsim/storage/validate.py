@@ -10,11 +10,11 @@ from typing import Any
 import h5py
 import numpy as np
 
-from dtsim import manifest as mf
 from dtsim.errors import ValidationError
-from dtsim.lock import holder
-from dtsim.manifest import SHARD_SCHEMA, SHARD_SCHEMA_VERSION, read_manifest, sha256_file
 from dtsim.stability import is_unstable
+from dtsim.storage import manifest as mf
+from dtsim.storage.lock import holder
+from dtsim.storage.manifest import SHARD_SCHEMA, SHARD_SCHEMA_VERSION, read_manifest, sha256_file
 from dtsim.system import SPLITS
 
 
@@ -126,8 +126,8 @@ def validate_dataset(dataset_dir: Path, notes: list[str] | None = None) -> list[
 
     The manifest's own schema; no writer holding the folder's lock; every listed shard present with its sha256, valid
     (:func:`validate_shard`) and agreeing with the manifest (system, config, root seed, shard index, run counts and
-    ranges, label counts, unstable runs: :func:`dtsim.manifest.entry_problems`); no stray file; run indices exactly
-    ``0 .. n_runs-1`` (or the manifest's ``runs``); unstable runs only with the manifest's ``allow_unstable``.
+    ranges, label counts, unstable runs: :func:`dtsim.storage.manifest.entry_problems`); no stray file; run indices
+    exactly ``0 .. n_runs-1`` (or the manifest's ``runs``); unstable runs only with the manifest's ``allow_unstable``.
 
     Args:
         dataset_dir: the dataset folder.

@@ -1,9 +1,9 @@
 """One writer per dataset folder: an exclusive ``fcntl`` lock on ``<dataset>/.dtsim.lock``.
 
-The lock is taken by :func:`dtsim.dataset.generate` before it looks at what the folder holds and kept until the
-dataset is finished (or the generation has failed and cleaned up). The kernel releases it when the holder exits or
-dies, so a killed writer never blocks the next one; the file then stays behind, holding the dead writer's pid, and
-the next writer takes it over. A finished generation removes it. A second writer is refused with the holder's pid.
+The lock is taken by :func:`dtsim.generation.dataset.generate` before it looks at what the folder holds and kept until
+the dataset is finished (or the generation has failed and cleaned up). The kernel releases it when the holder exits or
+dies, so a killed writer never blocks the next one; the file then stays behind, holding the dead writer's pid, and the
+next writer takes it over. A finished generation removes it. A second writer is refused with the holder's pid.
 
 ``flock`` is local to one machine (and on some network file systems not shared between clients): on a cluster the
 lock excludes writers started from the same client machine; the Dask workers write only their own shards.

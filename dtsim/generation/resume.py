@@ -17,10 +17,10 @@ from typing import Any
 
 import h5py
 
-from dtsim import manifest as mf
 from dtsim.errors import MachineError, UnstableError, UsageError, ValidationError, machine_error
-from dtsim.lock import LOCK_NAME
-from dtsim.shards import fsync_replace, sha256_file, validate_shard
+from dtsim.storage import manifest as mf
+from dtsim.storage.lock import LOCK_NAME
+from dtsim.storage.shards import fsync_replace, sha256_file, validate_shard
 
 
 def has_content(out_dir: Path) -> bool:
