@@ -1,12 +1,18 @@
-"""docs/adding_a_system.md builds: its worked example, written out as a package and registered at test time only.
+"""docs/adding_a_system.md builds: its worked system and study, written out as packages, registered at test time.
 
-The guide's code blocks (each beginning ``# <package>/<file>.py``) become a package in a temporary folder on
+The guide's system code blocks (each beginning ``# <package>/<file>.py``) become a package in a temporary folder on
 ``sys.path``; a copy of the registry names it; it then generates, validates and loads through ``ShardDataset`` and
 passes every registry-wide system check of tests/test_registry.py, with no edit to ``generators/`` or ``dtsim/``.
+Its study blocks (``# training/<study>/<file>.py``) become a study package in a temporary folder added to the
+``training`` package's path and one entry of ``STUDIES``; its piece runs on the guide system's data, and
+``training.reproduce`` lists it and writes its row and section, with no edit to ``training/``.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
+import json
 import os
 import re
 from pathlib import Path
@@ -26,6 +32,7 @@ from generators import REGISTRY
 
 GUIDE = Path(__file__).resolve().parent.parent / "docs" / "adding_a_system.md"
 BLOCK = re.compile(r"```python\n# (\w+)/(\w+\.py)\n(.*?)```", re.S)
+STUDY_BLOCK = re.compile(r"```python\n# training/(\w+)/(\w+\.py)\n(.*?)```", re.S)
 
 
 def guide_files() -> dict[str, tuple[str, str]]:
@@ -95,3 +102,48 @@ def test_the_friction_fault_slows_the_cart_and_its_twin_does_not(guide_system):
 def test_the_guide_system_passes_the_registry_checks(guide_system, check):
     table, name, folder = guide_system
     check(table, name, folder)
+
+
+# ------------------------------------------------------------------------------------------- the guide's study
+
+
+@pytest.fixture
+def guide_study(guide_system, tmp_path, monkeypatch):
+    """(study name, results root, datasets folder): the guide's study registered, its dataset at ``data/slider``."""
+    import training
+    from training import studies
+
+    files = STUDY_BLOCK.findall(GUIDE.read_text())
+    ((name,),) = {(n,) for n, _, _ in files}
+    for _, file, code in files:
+        (tmp_path / "ext" / name).mkdir(parents=True, exist_ok=True)
+        (tmp_path / "ext" / name / file).write_text(code)
+    monkeypatch.setattr(training, "__path__", [*training.__path__, str(tmp_path / "ext")])
+    monkeypatch.setitem(studies.STUDIES, name, f"training.{name}.study:STUDY")
+    studies.load_study.cache_clear()
+    table, system, folder = guide_system
+    config = dataclasses.replace(preset(load_system(table, system), "tiny"), dataset_name="slider")
+    generate(table, system, config, tmp_path / "data", root_seed=SEED, workers=1, progress=False)
+    monkeypatch.chdir(tmp_path)  # the piece reads data/slider
+    yield name, tmp_path / "reports", tmp_path / "data"
+    studies.load_study.cache_clear()
+
+
+def test_the_guide_study_is_reported_with_no_edit_to_the_report_code(guide_study, capsys):
+    from training import reproduce, studies
+
+    name, root, data = guide_study
+    study = studies.load_study(name)
+    assert studies.check_study(name, study) == []
+    assert reproduce.main(["--list", "--root", str(root), "--pieces", name]) == 0
+    assert capsys.readouterr().out.split() == [f"{name}_nearest_mean", "to", "run"]
+    (piece,) = study.pieces
+    main = importlib.import_module(f"training.{name}.__main__").main
+    assert main([*studies.module_args(piece, root, False), "--resume"]) == 0
+    assert reproduce.main(["--list", "--root", str(root), "--pieces", name]) == 0
+    assert capsys.readouterr().out.split() == [f"{name}_nearest_mean", "up", "to", "date"]
+    assert reproduce.main(["--report-only", "--root", str(root), "--data", str(data)]) == 0
+    (row,) = [r for r in json.loads((root / "summary.json").read_text()) if r["study"] == name]
+    assert 0.0 <= row["ours"] <= 1.0 and row["settings"] == "paper"
+    report = (root / "REPORT.md").read_text()
+    assert f"## Study {name}" in report and "Test accuracy" in report and f"`{data / 'slider'}`" in report
