@@ -38,7 +38,8 @@ from torch import nn
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode, flop_registry
 
-STUDIES = ("tx60_gru", "tx60_lstm", "armpi_twin", "pm_cnn", "pm_lstm", "pm_cnn_lstm")
+STUDIES = ("gru_classifier_gru", "gru_classifier_lstm", "lstm_twin", "point_machine_cnn", "point_machine_lstm",
+           "point_machine_cnn_lstm")
 
 
 # ------------------------------------------------------------------------------------------- GEMM replay
@@ -218,9 +219,9 @@ def _point_machine(name: str) -> dict[str, Any]:
 
 
 SETUPS: dict[str, Callable[[], dict[str, Any]]] = {
-    "tx60_gru": lambda: _tx60("gru"), "tx60_lstm": lambda: _tx60("lstm"), "armpi_twin": _twin,
-    "pm_cnn": lambda: _point_machine("cnn"), "pm_lstm": lambda: _point_machine("lstm"),
-    "pm_cnn_lstm": lambda: _point_machine("cnn_lstm"),
+    "gru_classifier_gru": lambda: _tx60("gru"), "gru_classifier_lstm": lambda: _tx60("lstm"), "lstm_twin": _twin,
+    "point_machine_cnn": lambda: _point_machine("cnn"), "point_machine_lstm": lambda: _point_machine("lstm"),
+    "point_machine_cnn_lstm": lambda: _point_machine("cnn_lstm"),
 }
 
 

@@ -172,7 +172,7 @@ class Generator(Protocol):
 
     Optional methods: ``run_batch`` (:class:`BatchGenerator`) and ``nominal_twin(run_index, rng, slot) -> Run``:
     run ``run_index`` made from the same stream with its fault removed (same draws, so the same trajectory and
-    noise, and arrays equal to the run's own before its onset); ``python -m dtsim render --compare-nominal`` shows
+    noise, and arrays equal to the run's own before its onset); ``python -m generators render --compare-nominal`` shows
     it beside the run, and refuses for a system without it.
     """
 
