@@ -405,8 +405,12 @@ def test_calibration_writes_a_model_the_generator_and_predict_run_on(tmp_path):
     gen = arm.Generator(arm.Config(n_sessions=7, tasks_per_session=1, electrical=electrical))
     run = make_run(gen, 0, 0)
     assert np.isfinite(run.channels).all()
-    # The shipped defaults are what from_fitted makes of the shipped file.
-    assert arm.Electrical.from_fitted(shipped) == arm.Electrical()
+    # The shipped defaults are the shipped file's model, read from the raw JSON rather than through from_fitted.
+    default = arm.Electrical()
+    assert default.structure == shipped["model"]["structure"]
+    assert default.thermal == tuple(shipped["model"]["thermal"])
+    assert default.bus_offset_mv == tuple(shipped["model"]["bus_offset_mv"])
+    assert default.room_fraction == shipped["model"]["room_fraction"]
 
 
 def test_model_design_is_the_linear_form_of_its_prediction():

@@ -166,8 +166,8 @@ def test_training_never_runs_a_generator():
 
 
 def _loaded(code: str) -> list[str]:
-    """Which of mujoco and the heavy modules a fresh interpreter has loaded after running ``code``."""
-    probe = f"{code}\nprint('loaded:', *(m for m in {('mujoco', *HEAVY)!r} if m in sys.modules))"
+    """Which of mujoco, numba and the heavy modules a fresh interpreter has loaded after running ``code``."""
+    probe = f"{code}\nprint('loaded:', *(m for m in {('mujoco', 'numba', *HEAVY)!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     return out.stdout.splitlines()[-1].split()[1:]
@@ -184,7 +184,7 @@ def test_light_entry_points_import_no_heavy_dependency(tiny_datasets):
     assert _loaded("import sys, generators") == []  # the registry table imports no system
     assert _loaded("import sys, dtsim.storage.shards, dtsim.export, dtsim.plot, dtsim.render") == []
     assert _loaded(_as_main("dtsim", "validate", str(tiny_datasets["staubli_tx60"]))) == []
-    assert not set(_loaded(_as_main("generators", "list"))) & set(HEAVY)
+    assert _loaded(_as_main("generators", "list")) == []  # no system's physics either: no MuJoCo, no numba
 
 
 def test_every_preset_round_trips_through_json_and_overrides():

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from dtsim import config as cfg
+from dtsim.__main__ import main as dtsim_main
 from dtsim.errors import UsageError
 from dtsim.generation.dataset import assign_splits, generate
 from dtsim.registry import load_system, preset
@@ -125,15 +126,14 @@ def _copy(folder: Path, tmp_path: Path) -> Path:
     return target
 
 
-def test_validate_fails_a_truncated_shard(tiny_datasets, tmp_path):
+def test_validate_fails_a_truncated_shard(tiny_datasets, tmp_path, capsys):
     folder = _copy(tiny_datasets[SYSTEM], tmp_path)
     shard = sorted(folder.glob("shard_*.h5"))[1]
     shard.write_bytes(shard.read_bytes()[: shard.stat().st_size // 2])
     problems = validate_dataset(folder)
     assert any(shard.name in p for p in problems)
-    out = subprocess.run([sys.executable, "-m", "dtsim", "validate", str(folder)], cwd=REPO, capture_output=True,
-                         text=True)
-    assert out.returncode == 1 and shard.name in out.stderr
+    assert dtsim_main(["validate", str(folder)]) == 1
+    assert shard.name in capsys.readouterr().err
 
 
 def test_validate_fails_a_bit_flip(tiny_datasets, tmp_path):

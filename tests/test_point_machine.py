@@ -547,11 +547,8 @@ def _integrate(mach, integrator, dt):
 
 
 def test_rk4_kernel_steps_exactly_as_the_reference_loop_and_stays_an_option():
-    assert config.Plant().integrator == "rk4"
-    assert (deg.PAPER.integrator, deg.PAPER.physics_dt_s) == ("rk4", 1.0 / 3000.0)  # the paper's method, the default
-    assert (deg.PAPER_ETD4.integrator, deg.PAPER_ETD4.physics_dt_s) == ("etd4", 1e-3)
-    assert deg.PRESETS["paper_etd4"] is deg.PAPER_ETD4 and "paper_etd4" not in deg.DATASETS
-    assert stiff.kernel("rk4") is ph.integrate_cycle
+    # the presets' integrators: tests/test_point_machine_speed.py
+    assert "paper_etd4" in deg.PRESETS and "paper_etd4" not in deg.DATASETS
     cfg, mach = _degradation_machine()
     assert mach.params[ph.P["open_tau_s"]] == 2e-4  # max(2e-4, 2 dt) of RK4, as before
     rec, n, opened_at, stalled = _integrate(mach, "rk4", 1.0 / 3000.0)
