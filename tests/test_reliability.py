@@ -1,5 +1,5 @@
-"""Issue 17: bad input writes nothing, validate checks the manifest against the shards, one writer per folder, a full
-disk ends in one line and resumes, unstable physics never passes as data."""
+"""Reliability: bad input writes nothing, validate checks the manifest against the shards, one writer per folder, a
+full disk ends in one line and resumes, unstable physics never passes as data."""
 
 from __future__ import annotations
 
