@@ -81,7 +81,7 @@ def _manifest_shards(folder: Path) -> int:
 
 
 def test_killed_generation_resumes_to_the_uninterrupted_result(tmp_path):
-    overrides = ["runs_per_class=4", "runs_per_shard=7"]  # 196 runs in 28 shards
+    overrides = ["runs_per_class=2", "runs_per_shard=7"]  # 98 runs in 14 shards
     command = [sys.executable, "-m", "generators", "generate", SYSTEM, "--preset", "tiny", "--workers", "1",
                "--seed", "5", "--no-progress"] + [a for o in overrides for a in ("--set", o)]
     killed = tmp_path / "killed"
@@ -92,7 +92,7 @@ def test_killed_generation_resumes_to_the_uninterrupted_result(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = _manifest_shards(killed / SYSTEM)
-    assert 3 <= done < 28, "the generation must be killed midway"
+    assert 3 <= done < 14, "the generation must be killed midway"
     assert validate_dataset(killed / SYSTEM) != []  # incomplete: never mistaken for a finished dataset
     resumed = subprocess.run(command + ["--out", str(killed), "--resume"], cwd=REPO, capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr

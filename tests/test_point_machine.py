@@ -5,6 +5,7 @@ degradation sequences, the stored model and extras, and the ablation test sets."
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import subprocess
@@ -209,11 +210,19 @@ _WHILE_OFF = {"emi": {"emi_amplitude": (0.5, 0.6)}, "sags": {"sag_depth": (0.4, 
               "sensor": {"snr_db": (5.0, 6.0), "adc_bits": 6, "outlier_probability": 0.5}}
 
 
+#: Every artefact off, and the draws that let each one act on the record once it is switched on.
+_FORCED = dataclasses.replace(config.PAPER.artefacts.all_off(), vibration_share=1.0, remote_share=1.0,
+                              sag_depth=(0.1, 0.1))
+
+
+@functools.cache
+def _forced_record():
+    return _one_record(_FORCED)
+
+
 @pytest.mark.parametrize("name", ["emi", "sags", "temperature", "vibration", "supply", "sensor"])
 def test_each_artefact_changes_the_curve_as_specified_and_off_leaves_it(name):
-    off = config.PAPER.artefacts.all_off()
-    forced = dataclasses.replace(off, vibration_share=1.0, remote_share=1.0, sag_depth=(0.1, 0.1))
-    base = _one_record(forced)
+    forced, base = _FORCED, _forced_record()
     # Off means off: its own parameters, however extreme, leave the record untouched.
     np.testing.assert_array_equal(base.channels, _one_record(dataclasses.replace(forced, **_WHILE_OFF[name])).channels)
     on = _one_record(dataclasses.replace(forced, **{name: True}))
