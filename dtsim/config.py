@@ -56,27 +56,19 @@ def check_record_rate(name: str, rate_hz: float, physics_dt_s: float) -> None:
 STORED_UNLESS_DEFAULT = {"stored": "unless_default"}
 
 
-def _plain(value: Any) -> Any:
-    """``dataclasses.asdict`` that leaves out the fields marked :data:`STORED_UNLESS_DEFAULT` while at default."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        out = {}
-        for f in dataclasses.fields(value):
-            item = getattr(value, f.name)
-            if f.metadata.get("stored") == "unless_default" and item == _default(f):
-                continue
-            out[f.name] = _plain(item)
-        return out
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    return value
+def _drop_defaults(config: Any, data: dict[str, Any]) -> dict[str, Any]:
+    """Remove from ``data`` (``config`` as a dict) the fields marked :data:`STORED_UNLESS_DEFAULT` at default."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if f.metadata.get("stored") == "unless_default" and value == _default(f):
+            del data[f.name]
+        elif dataclasses.is_dataclass(value):
+            _drop_defaults(value, data[f.name])
+    return data
 
 
 def _default(f: dataclasses.Field) -> Any:
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return f.default
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
 
 
 def to_dict(config: Any) -> dict[str, Any]:
@@ -84,7 +76,7 @@ def to_dict(config: Any) -> dict[str, Any]:
 
     Fields marked :data:`STORED_UNLESS_DEFAULT` appear only when they differ from their default.
     """
-    return json.loads(json.dumps(_plain(config)))
+    return _drop_defaults(config, json.loads(json.dumps(dataclasses.asdict(config))))
 
 
 def to_json(config: Any) -> str:

@@ -42,6 +42,7 @@ Example:
     python -m generators.armpi_fpv.lab.calibration predict RUN_DIR [RUN_DIR ...] --out DIR
 """
 
+from dtsim.registry import lazy_attributes
 from generators.armpi_fpv.config import (
     DATASETS,
     FAULT_CLASS,
@@ -60,11 +61,5 @@ from generators.armpi_fpv.config import (
 __all__ = ["DATASETS", "FAULT_CLASS", "PAPER", "PAPER_STALL", "PRESETS", "SYSTEM", "TINY", "TINY_STALL", "Config",
            "Electrical", "FaultConfig", "Generator", "TaskConfig"]
 
-
-def __getattr__(name: str) -> type:
-    """``Generator``, imported on first access (the data path's MuJoCo import waits until a run is made)."""
-    if name == "Generator":
-        from generators.armpi_fpv.generator import Generator
-
-        return Generator
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: ``Generator`` needs MuJoCo: imported on first access.
+__getattr__ = lazy_attributes(__name__, {"Generator": "generators.armpi_fpv.generator"})

@@ -28,16 +28,10 @@ Example:
     python -m generators generate point_machine --preset paper --out data/ --workers 2 --seed 0
 """
 
+from dtsim.registry import lazy_attributes
 from generators.point_machine.config import CLASS_NAMES, DATASETS, PRESETS, SYSTEM, Config
 
 __all__ = ["CLASS_NAMES", "DATASETS", "PRESETS", "SYSTEM", "Config", "Generator"]
 
-
-def __getattr__(name: str):
-    """``Generator`` on first use: listing the registry or building a CLI parser then imports no MuJoCo or numba."""
-    if name == "Generator":
-        from generators.point_machine.curves import Generator
-
-        globals()["Generator"] = Generator
-        return Generator
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: ``Generator`` needs MuJoCo and numba: imported on first access.
+__getattr__ = lazy_attributes(__name__, {"Generator": "generators.point_machine.curves"})

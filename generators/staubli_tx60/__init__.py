@@ -27,6 +27,7 @@ Example:
     python -m generators.staubli_tx60 --out docs/figures
 """
 
+from dtsim.registry import lazy_attributes
 from generators.staubli_tx60.config import (
     DATASETS,
     JOINTS,
@@ -48,16 +49,8 @@ __all__ = ["DATASETS", "JOINTS", "LOAD_RATING_NM", "N_JOINTS", "PAPER", "PRESETS
            "SYSTEM", "TILTED_TOOL", "TINY", "TX60_OPW", "Config", "FaultConfig", "Generator", "RandomisationConfig",
            "Simulator", "TrajectoryConfig"]
 
-_LAZY = {"Generator": "generators.staubli_tx60.generator", "Simulator": "generators.staubli_tx60.simulator",
-         "SCENE": "generators.staubli_tx60.simulator", "TX60_OPW": "generators.staubli_tx60.trajectory"}
-
-
-def __getattr__(name: str):
-    """The names of ``_LAZY`` on first use: listing the registry imports no MuJoCo."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
+#: The names that need MuJoCo, imported on first access.
+__getattr__ = lazy_attributes(__name__, {"Generator": "generators.staubli_tx60.generator",
+                                         "Simulator": "generators.staubli_tx60.simulator",
+                                         "SCENE": "generators.staubli_tx60.simulator",
+                                         "TX60_OPW": "generators.staubli_tx60.trajectory"})

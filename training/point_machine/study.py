@@ -7,12 +7,12 @@ paper's Tables 5-8, 10 and 11 (Table 9 is a qualitative ranking, no numbers), th
 from __future__ import annotations
 
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 from training import summary
 from training.point_machine import paper
 from training.point_machine.config import EXPERIMENTS as RUNS
+from training.point_machine.config import Config
 from training.studies import Piece, Study, read_json
 
 NAME = "point_machine"
@@ -95,7 +95,7 @@ def report(folder: Path) -> Path:
     if (folder / "classification.json").exists() or (folder / "degradation.json").exists():
         from training.point_machine.report import write_report
 
-        write_report(SimpleNamespace(out=str(folder)))
+        write_report(Config(out=str(folder)))  # the report reads only the files under ``out``
     return folder / "report.md"
 
 

@@ -20,6 +20,7 @@ Example:
     python -m generators generate point_machine_degradation --preset paper --out data/ --workers 2 --seed 0
 """
 
+from dtsim.registry import lazy_attributes
 from generators.point_machine.degradation.config import (
     DATASETS,
     PAPER,
@@ -35,12 +36,5 @@ from generators.point_machine.degradation.config import (
 __all__ = ["DATASETS", "PAPER", "PAPER_ETD4", "PRESETS", "RK4_MAX_DT_S", "SYSTEM", "TINY", "Config", "Generator",
            "WearConfig"]
 
-
-def __getattr__(name: str):
-    """``Generator`` on first use: listing the registry or building a CLI parser then imports no MuJoCo or numba."""
-    if name == "Generator":
-        from generators.point_machine.degradation.generator import Generator
-
-        globals()["Generator"] = Generator
-        return Generator
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: ``Generator`` needs numba: imported on first access.
+__getattr__ = lazy_attributes(__name__, {"Generator": "generators.point_machine.degradation.generator"})
