@@ -57,6 +57,24 @@ def test_second_call_runs_nothing_and_rewrites_the_same_report(tiny_datasets, tm
                         and r["wall_s"] > 0 for r in rows)
     # A changed config (here the patience) makes the piece stale: it would run again.
     assert not studies.piece_status(_piece(data, ("--patience", "3")), root, False)[0]
+    # Every piece row names the commit its metrics came from.
+    assert f"`{metrics['versions']['git_commit'][:12]}`" in report.split(f"| {piece.name} |")[1].splitlines()[0]
+
+
+def test_a_piece_whose_datasets_are_not_here_is_reported_done_unchecked_never_stale(tiny_datasets, tmp_path):
+    import shutil
+
+    data = tmp_path / "data" / "staubli_tx60"
+    shutil.copytree(tiny_datasets["staubli_tx60"], data)
+    root, piece = tmp_path / "reports", _piece(data)
+    assert run_pieces([piece], root, quick=False)[piece.name]["returncode"] == 0
+    shutil.rmtree(data)  # a fresh clone: the published metrics, no datasets
+    assert studies.piece_status(piece, root, False)[0] is None
+    report = write_report(root, data.parent, False, [piece]).read_text()
+    assert f"| {piece.name} | done (its datasets are not here: key not checked) | cpu:" in report
+    rows = [r for r in json.loads((root / "summary.json").read_text()) if r["study"] == "gru_classifier"
+            and load_study(r["study"]).piece_of(r) == piece.name]
+    assert rows and all(r["settings"] == "reduced" for r in rows)  # kept as they were, not stale
 
 
 def test_failed_piece_is_reported_and_quick_labels_every_table(tmp_path):

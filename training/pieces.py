@@ -110,9 +110,18 @@ def config_hash(config: dict[str, Any], ignore: Iterable[str] = NON_SEMANTIC) ->
 
 def piece_key(config: dict[str, Any], datasets: dict[str, str | Path], ignore: Iterable[str] = NON_SEMANTIC
               ) -> dict[str, Any]:
-    """The key of a piece: ``{"config_hash": ..., "manifest_sha256": {name: sha256 of that manifest}}``."""
+    """The key of a piece: ``{"config_hash": ..., "manifest_sha256": {name: sha256 of that manifest}}``.
+
+    A dataset that is not here (no manifest) gets None: the key cannot then be checked (:func:`key_checkable`).
+    """
     return {"config_hash": config_hash(config, ignore),
-            "manifest_sha256": {name: manifest_sha(path) for name, path in sorted(datasets.items())}}
+            "manifest_sha256": {name: manifest_sha(path) if (Path(path) / "manifest.json").is_file() else None
+                                for name, path in sorted(datasets.items())}}
+
+
+def key_checkable(key: dict[str, Any]) -> bool:
+    """Whether every dataset a piece key names is here (so the key says whether the piece is current)."""
+    return None not in key.get("manifest_sha256", {}).values()
 
 
 def is_current(metrics_json: Path, key: dict[str, Any]) -> bool:

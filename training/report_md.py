@@ -45,7 +45,8 @@ def headline(rows: list[dict[str, Any]], studies: list[Study], q: str) -> str:
     return _table([f"{q}study", "experiment", "model", "metric", "ours", "paper", "settings"], out)
 
 
-def pieces_table(pieces: list[Piece], statuses: dict[str, tuple[bool, list[dict[str, Any]]]], root: Path, quick: bool,
+def pieces_table(pieces: list[Piece], statuses: dict[str, tuple[bool | None, list[dict[str, Any]]]], root: Path,
+                 quick: bool,
                  q: str) -> tuple[str, float]:
     """Status, device and wall time of every piece (from its metrics files; failures from the last call's log).
 
@@ -60,15 +61,41 @@ def pieces_table(pieces: list[Piece], statuses: dict[str, tuple[bool, list[dict[
         rec = records.get(p.name)
         if current:
             status = "done"
+        elif current is None and found:
+            status = "done (its datasets are not here: key not checked)"
         elif rec is not None and rec["returncode"] != 0:
             status = f"**FAILED** (exit {rec['returncode']}, [{rec['log']}]({rec['log']}))"
         else:
             status = _in_progress(p, root, quick) or ("stale" if found else "not run")
         epochs = ", ".join(f"{m['epochs_run']} ({m.get('best_epoch')})" for m in found if "epochs_run" in m)
         total += wall or 0.0
-        rows.append([p.name, status, device or "–", _minutes(wall), epochs or "–",
+        rows.append([p.name, status, device or "–", _minutes(wall), epochs or "–", _code(p, found, root, quick),
                      f"`python -m {p.module} {' '.join(p.args)}`"])
-    return _table([f"{q}piece", "status", "device", "wall time", "epochs (best)", "command"], rows), total
+    header = [f"{q}piece", "status", "device", "wall time", "epochs (best)", "code", "command"]
+    return _table(header, rows), total
+
+
+def _code(piece: Piece, found: list[dict[str, Any]], root: Path, quick: bool) -> str:
+    """The commit(s) of the code a piece's metrics came from, as the metrics files record it.
+
+    Flagged when the tree had uncommitted changes; for files that record no commit, the commit that first published
+    them (``git log --follow``), so every row names a commit where one can be known.
+    """
+    from dtsim.storage import versions
+
+    if not found:
+        return "–"
+    recorded = [m.get("versions") or {} for m in found]
+    commits = sorted({v["git_commit"][:12] for v in recorded if v.get("git_commit")})
+    text = ", ".join(f"`{c}`" for c in commits)
+    if any(v.get("git_dirty") for v in recorded):
+        text += " + uncommitted changes"
+    if len(commits) < len(found):
+        added = sorted({c[:12] for c in (versions.first_commit(path) for path, _ in planned(piece, root, quick) or []
+                                          if path.exists()) if c})
+        published = ", ".join(f"`{c}`" for c in added) or "unknown"
+        text = (f"{text}; some files record none" if text else "not recorded") + f"; published in {published}"
+    return text
 
 
 def _in_progress(piece: Piece, root: Path, quick: bool) -> str | None:
@@ -158,7 +185,7 @@ def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece], studi
     q = "QUICK " if quick else ""
     label = f"{QUICK_LABEL} " if quick else ""
     statuses = {p.name: piece_status(p, root, quick) for p in pieces}
-    stale = {p.name for p in pieces if not statuses[p.name][0] and statuses[p.name][1]}
+    stale = {p.name for p in pieces if statuses[p.name][0] is False and statuses[p.name][1]}
     by_name = {s.name: s for s in studies}
     rows = summary.write_summary_json(root / "summary.json", root, studies,
                                       lambda r: by_name[r["study"]].piece_of(r) in stale)

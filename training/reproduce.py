@@ -40,6 +40,8 @@ from training.report_md import write_report
 from training.studies import REPO, STUDIES, Piece, all_pieces, module_args, piece_status, read_json, select
 
 PUBLISHED = REPO / "reports"
+#: ``--list``'s word for a piece's state (``training.studies.piece_status``: None when its datasets are not here).
+LIST_STATUS = {True: "up to date", False: "to run", None: "datasets not here (key not checked)"}
 
 
 def run_pieces(selected: list[Piece], root: Path, quick: bool) -> dict[str, dict[str, Any]]:
@@ -113,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.list:
         for p in chosen:
-            print(f"{p.name:32s} {'up to date' if piece_status(p, root, args.quick)[0] else 'to run'}")
+            current = piece_status(p, root, args.quick)[0]
+            print(f"{p.name:32s} {LIST_STATUS[current]}")
         return 0
     root.mkdir(parents=True, exist_ok=True)
     records = {} if args.report_only else run_pieces(chosen, root, args.quick)

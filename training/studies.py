@@ -49,8 +49,9 @@ class Piece:
         title: one line for the report.
         args: its arguments for the full settings (the paper's, the module's defaults).
         quick_args: added with ``--quick``.
-        plan: ``module:function`` returning [(metrics JSON path, key)] for an argument list; "" when the piece
-            cannot tell (it then always runs, and the module's own ``--resume`` skips what is done).
+        plan: ``module:function`` returning [(metrics JSON path, key)] for an argument list, without needing the
+            datasets (a missing one has None in the key: ``training.pieces.piece_key``); "" when the piece cannot
+            tell (it then always runs, and the module's own ``--resume`` skips what is done).
     """
 
     name: str
@@ -158,14 +159,20 @@ def planned(piece: Piece, root: Path, quick: bool) -> list[tuple[Path, dict[str,
     return [(Path(path) if Path(path).is_absolute() else REPO / path, key) for path, key in files]
 
 
-def piece_status(piece: Piece, root: Path, quick: bool) -> tuple[bool, list[dict[str, Any]]]:
-    """(up to date, the metrics of its files that exist) of a piece; never up to date without a plan."""
-    from training.pieces import is_current
+def piece_status(piece: Piece, root: Path, quick: bool) -> tuple[bool | None, list[dict[str, Any]]]:
+    """(up to date, the metrics of its files that exist) of a piece; never up to date without a plan.
+
+    Up to date is None when a dataset the piece reads is not here: its metrics may exist, but their key cannot be
+    checked (neither current nor stale).
+    """
+    from training.pieces import is_current, key_checkable
 
     files = planned(piece, root, quick)
     if files is None:
         return False, []
     found = [m for m in (metrics_of(path) for path, _ in files) if isinstance(m, dict)]
+    if not all(key_checkable(key) for _, key in files):
+        return None, found
     return bool(files) and all(is_current(path, key) for path, key in files), found
 
 

@@ -23,6 +23,12 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip() if out.returncode == 0 else None
 
 
+def first_commit(path: Path) -> str | None:
+    """The commit that first added ``path`` to the checkout, following renames (None outside git or untracked)."""
+    added = _git("log", "--follow", "--diff-filter=A", "--format=%H", "--", str(Path(path).resolve()))
+    return added.splitlines()[-1] if added else None
+
+
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo`` on Linux, else what ``platform`` knows), for benchmark records."""
     try:

@@ -352,19 +352,24 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _configs(args: argparse.Namespace) -> list[Config]:
-    """One Config per split protocol asked for (ValueError for bad values or a missing dataset)."""
+def _configs(args: argparse.Namespace, check_inputs: bool = True) -> list[Config]:
+    """One Config per split protocol asked for (ValueError for bad values or, when checked, a missing dataset)."""
     cfg = Config(data=args.data, out=args.out, model=args.model, split=args.split, max_epochs=args.max_epochs,
                  patience=args.patience, batch_size=args.batch_size, seed=args.seed, threads=args.threads,
                  inputs=args.inputs, device=args.device)
-    check_study_dataset(Path(cfg.data), ("staubli_tx60",))  # the TX60's dataset, complete (else one line, exit 2)
-    check_study_output(Path(cfg.out))  # before any training starts
+    if check_inputs:
+        check_study_dataset(Path(cfg.data), ("staubli_tx60",))  # the TX60's dataset, complete (else one line, exit 2)
+        check_study_output(Path(cfg.out))  # before any training starts
     return [replace(cfg, split=p) for p in (("run", "window") if cfg.split == "both" else (cfg.split,))]
 
 
 def plan(argv: list[str]) -> list[tuple[Path, dict]]:
-    """The metrics file and piece key of every piece a command line would train (for ``make reproduce``)."""
-    return [(Path(c.out) / piece_name(c) / "metrics.json", piece_key(c)) for c in _configs(_parser().parse_args(argv))]
+    """The metrics file and piece key of every piece a command line would train (for ``make reproduce``).
+
+    Needs no dataset: a missing one gets None in the key (``training.pieces.piece_key``).
+    """
+    configs = _configs(_parser().parse_args(argv), check_inputs=False)
+    return [(Path(c.out) / piece_name(c) / "metrics.json", piece_key(c)) for c in configs]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,7 +46,7 @@ def _experiments(cfg: Config) -> list[str]:
 
 def plan(argv: list[str]) -> list[tuple[Path, dict]]:
     """The metrics file and piece key of every experiment a command line would run (for ``make reproduce``)."""
-    cfg = config_from_args(build_parser().parse_args(argv))
+    cfg = config_from_args(build_parser().parse_args(argv), check_inputs=False)
     return [(Path(cfg.out) / e / "metrics.json", cfg.piece_key(e)) for e in _experiments(cfg)]
 
 
@@ -107,8 +107,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def config_from_args(args: argparse.Namespace) -> Config:
+def config_from_args(args: argparse.Namespace, check_inputs: bool = True) -> Config:
     """The Config of parsed options (``--set`` applied last); checks that the needed inputs exist.
+
+    Args:
+        args: the parsed options.
+        check_inputs: check the datasets, the output folder, the checkpoint and the device (``plan`` does not: it
+            needs no dataset).
 
     Raises:
         ValueError: a bad value, a missing dataset or a missing checkpoint for ``--from-checkpoint``.
@@ -123,6 +128,8 @@ def config_from_args(args: argparse.Namespace) -> Config:
     cfg = replace(cfg, **parse_set(args.set))
     paths = {"sim": ("--data", cfg.data, "armpi_fpv"), "sim_stall": ("--stall", cfg.stall, "armpi_fpv"),
              "real_eq1": ("--real-eq1", cfg.real_eq1, "armpi_real"), "real": ("--real", cfg.real, "armpi_real")}
+    if not check_inputs:
+        return cfg
     for option, path, system in (paths[e] for e in _experiments(cfg)):
         check_study_dataset(Path(path), (system,), option)  # the system this experiment reads (else one line)
     check_study_output(Path(cfg.out))
