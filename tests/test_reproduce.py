@@ -155,6 +155,53 @@ def test_a_study_outside_the_report_code_gets_its_rows_headline_and_section(tmp_
 
 def test_stale_pieces_mark_their_finished_rows(tmp_path):
     toy = _toy_study(True)
-    marked = summary.write_summary_json(tmp_path / "s.json", tmp_path, [toy], lambda r: toy.piece_of(r) == "toy_exp")
+    metrics = {"piece": {"config_hash": "c", "manifest_sha256": {"toy": "ab"}, "code_sha256": "f00d"},
+               "versions": {"git_commit": "1234", "git_dirty": False}, "config": {"seeds": [0, 1, 2]}}
+    marked = summary.write_summary_json(tmp_path / "s.json", tmp_path, [toy], {"toy_exp": (False, [metrics])})
     assert [r["settings"] for r in marked] == ["stale", "not run"]
     assert json.loads((tmp_path / "s.json").read_text())[0]["settings"] == "stale"
+    done, missing = marked
+    assert tuple(done) == studies.ROW_KEYS and done["piece"] == "toy_exp"
+    assert done["command"] == "python -m training.toy"
+    assert done["datasets"] == {"toy": "ab"} and done["seeds"] == [0, 1, 2]
+    assert done["code"] == {"commit": "1234", "dirty": False, "sha256": "f00d"}
+    assert missing["seeds"] is None and missing["ours"] is None  # a row not run has no seeds behind it
+
+
+def test_undefined_metrics_are_null_with_their_reason_and_paper_text_is_a_number():
+    undefined = summary.row("toy", "exp", "m", "precision", None, None, 0.9, "paper", "cpu: x", 3.0,
+                            note="no alarm: precision undefined", n=20)
+    assert undefined["ours"] is None and undefined["settings"] == "paper" and undefined["n"] == 20
+    assert undefined["note"] == "no alarm: precision undefined"
+    assert summary.row("toy", "exp", "m", "f1", 0.5, note="ignored")["note"] is None  # a value needs no reason
+    assert summary.paper_number("~18 min") == (1080.0, "s")
+    assert summary.paper_number("0.3 s") == (0.3, "s")
+    assert summary.paper_number("<0.01", "MB") == (0.01, "MB")
+    assert summary.paper_number(0.934) == (0.934, None)
+    with pytest.raises(ValueError, match="holds no number"):
+        summary.paper_number("about a quarter")
+    with pytest.raises(ValueError, match="unknown unit"):
+        summary.paper_number("3 furlongs")
+
+
+def test_verify_names_every_row_that_cannot_be_traced(tiny_datasets, tmp_path):
+    data = tiny_datasets["staubli_tx60"]
+    root, piece = tmp_path / "reports", _piece(data)
+    assert run_pieces([piece], root, quick=False)[piece.name]["returncode"] == 0
+    write_report(root, data.parent, False, [piece])
+    problems = reproduce.verify(root, data.parent, [piece])
+    mine = [p for p in problems if "/run_split/gru/" in p]
+    # The piece's own rows agree with its files and code (a dirty working tree is the only thing it may report).
+    assert all("uncommitted" in p for p in mine), mine
+    assert any("/window_split/gru/accuracy: not run" in p for p in problems)  # the other pieces have not run
+    stored = json.loads((root / "summary.json").read_text())
+    row = next(r for r in stored if r["experiment"] == "run_split" and r["model"] == "gru")
+    row["ours"] = 0.99  # edited by hand
+    (root / "summary.json").write_text(json.dumps(stored))
+    problems = reproduce.verify(root, data.parent, [piece])
+    assert any("differs from the rows the metrics files give now" in p for p in problems)
+    row["code"]["sha256"] = "0" * 16  # a row of other code
+    (root / "summary.json").write_text(json.dumps(stored))
+    problems = reproduce.verify(root, data.parent, [piece])
+    assert any("code hash 0000000000000000 is not the tree's" in p for p in problems)
+    assert reproduce.main(["--verify", "--root", str(root), "--data", str(data.parent)]) == 1

@@ -108,15 +108,25 @@ def config_hash(config: dict[str, Any], ignore: Iterable[str] = NON_SEMANTIC) ->
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def piece_key(config: dict[str, Any], datasets: dict[str, str | Path], ignore: Iterable[str] = NON_SEMANTIC
-              ) -> dict[str, Any]:
-    """The key of a piece: ``{"config_hash": ..., "manifest_sha256": {name: sha256 of that manifest}}``.
+def piece_key(config: dict[str, Any], datasets: dict[str, str | Path], ignore: Iterable[str] = NON_SEMANTIC,
+              package: str | None = None) -> dict[str, Any]:
+    """The key of a piece: its config hash, the sha256 of every dataset manifest it reads, and its code's hash.
 
-    A dataset that is not here (no manifest) gets None: the key cannot then be checked (:func:`key_checkable`).
+    ``{"config_hash": ..., "manifest_sha256": {name: sha256 of that manifest}, "code_sha256": ...}``. A dataset
+    that is not here (no manifest) gets None: that part of the key cannot then be checked (:func:`key_checkable`).
+    ``code_sha256`` is ``training.provenance.code_hash`` of the study package the piece runs: ``package``, by
+    default the ``training.<study>`` package of the module that calls this function (each study computes its keys
+    in its own package, both when it runs and when ``make reproduce`` plans).
     """
+    from training.provenance import code_hash
+
+    if package is None:
+        caller = sys._getframe(1).f_globals.get("__name__", "")
+        package = ".".join(caller.split(".")[:2])
     return {"config_hash": config_hash(config, ignore),
             "manifest_sha256": {name: manifest_sha(path) if (Path(path) / "manifest.json").is_file() else None
-                                for name, path in sorted(datasets.items())}}
+                                for name, path in sorted(datasets.items())},
+            "code_sha256": code_hash(package)}
 
 
 def key_checkable(key: dict[str, Any]) -> bool:
@@ -130,6 +140,26 @@ def is_current(metrics_json: Path, key: dict[str, Any]) -> bool:
         return json.loads(Path(metrics_json).read_text()).get("piece") == key
     except (OSError, json.JSONDecodeError, AttributeError):
         return False
+
+
+def is_stale(metrics_json: Path, key: dict[str, Any]) -> bool:
+    """True when ``metrics_json`` holds a key that differs from ``key`` in a part both can check.
+
+    Everything but the datasets that are not here: a piece whose code or configuration changed is stale even
+    where its datasets are missing (a fresh clone), while one that differs only in a missing dataset is unknown.
+    """
+    try:
+        stored = json.loads(Path(metrics_json).read_text()).get("piece")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return False
+    if not isinstance(stored, dict):
+        return True
+    wanted = {k: v for k, v in key.items() if k != "manifest_sha256"}
+    if {k: stored.get(k) for k in wanted} != wanted:
+        return True
+    stored_sets = stored.get("manifest_sha256") or {}
+    return any(stored_sets.get(name) != sha for name, sha in key.get("manifest_sha256", {}).items()
+               if sha is not None) or set(stored_sets) != set(key.get("manifest_sha256", {}))
 
 
 def write_json(path: Path, body: dict[str, Any]) -> None:

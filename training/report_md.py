@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from training import summary
-from training.studies import Piece, Study, all_studies, piece_status, planned, read_json
+from training.studies import REPO, Piece, Study, all_studies, piece_status, planned, read_json
 
 QUICK_LABEL = "**QUICK**"
 
@@ -40,9 +40,62 @@ def headline(rows: list[dict[str, Any]], studies: list[Study], q: str) -> str:
     out = []
     for r in rows:
         if by_name[r["study"]].headline(r):
-            ours = _fmt(r["ours"]) + (f" ± {_fmt(r['ours_std'])}" if r["ours_std"] is not None else "")
-            out.append([r["study"], r["experiment"], r["model"], r["metric"], ours, _fmt(r["paper"]), r["settings"]])
+            out.append([r["study"], r["experiment"], r["model"], r["metric"], _value(r), _paper(r), r["settings"]])
     return _table([f"{q}study", "experiment", "model", "metric", "ours", "paper", "settings"], out)
+
+
+def _value(r: dict[str, Any], unit: bool = True) -> str:
+    """Our value of a row as the tables print it: mean ± std, its unit, or why it is undefined."""
+    if r["ours"] is None:
+        return f"undefined ({r['note']})" if r.get("note") else "–"
+    text = _fmt(r["ours"]) + (f" ± {_fmt(r['ours_std'])}" if r["ours_std"] is not None else "")
+    return text + (f" {r['unit']}" if unit and r.get("unit") else "")
+
+
+def _paper(r: dict[str, Any], unit: bool = True) -> str:
+    return "–" if r["paper"] is None else _fmt(r["paper"]) + (f" {r['unit']}" if unit and r.get("unit") else "")
+
+
+def study_table(rows: list[dict[str, Any]], study: Study, q: str) -> str:
+    """A study's headline rows with what each number rests on: seeds, test size, piece and code commit."""
+    out = []
+    for r in rows:
+        if study.headline(r):
+            seeds = "–" if not r["seeds"] else ",".join(str(s) for s in r["seeds"])
+            commit = (r["code"] or {}).get("commit")
+            code = "–" if not commit else f"`{commit[:12]}`" + (" + uncommitted" if r["code"].get("dirty") else "")
+            out.append([r["experiment"], r["model"], r["metric"], _value(r), _paper(r), r["settings"], seeds,
+                        _fmt(r["n"], "d") if isinstance(r["n"], int) else "–", r["piece"], code])
+    return _table([f"{q}experiment", "model", "metric", "ours", "paper", "settings", "seeds", "n", "piece", "code"],
+                  out)
+
+
+PLACEHOLDER = re.compile(r"\{\{(paper:)?([^/{}]+)/([^/{}]+)/([^/{}]+)\}\}")
+
+
+def discussion(study: Study, rows: list[dict[str, Any]]) -> tuple[str, list[str]]:
+    """The study's ``training/<name>/discussion.md`` with its row placeholders filled; ("", []) when it has none.
+
+    ``{{experiment/model/metric}}`` becomes our value of that row (mean ± std), ``{{paper:experiment/model/metric}}``
+    the paper's, both without a unit (the text names it). Returns (text, problems): a placeholder naming no row of
+    the study is a problem (and shows as ``**unknown row ...**``), which ``python -m training.reproduce --verify``
+    reports.
+    """
+    path = REPO / "training" / study.name / "discussion.md"
+    if not path.is_file():
+        return "", []
+    by_id = {(r["experiment"], r["model"], r["metric"]): r for r in rows}
+    problems: list[str] = []
+
+    def fill(match: re.Match) -> str:
+        paper, ident = match.group(1), (match.group(2), match.group(3), match.group(4))
+        r = by_id.get(ident)
+        if r is None:
+            problems.append(f"{path.relative_to(REPO)}: {match.group(0)} names no row of {study.name}")
+            return f"**unknown row {'/'.join(ident)}**"
+        return _paper(r, unit=False) if paper else _value(r, unit=False)  # the text names its units
+
+    return PLACEHOLDER.sub(fill, path.read_text().strip()), problems
 
 
 def pieces_table(pieces: list[Piece], statuses: dict[str, tuple[bool | None, list[dict[str, Any]]]], root: Path,
@@ -146,8 +199,8 @@ def _versions() -> list[list[str]]:
     return [[k, str(v)] for k, v in out.items() if k not in ("date", "time", "hostname")]
 
 
-def _embed(report: Path, root: Path, quick: bool) -> str:
-    """A study's own Markdown report, headings two levels down, relative links rewritten from ``root``."""
+def _embed(report: Path, root: Path, quick: bool, depth: int = 2) -> str:
+    """A study's own Markdown report, headings ``depth`` levels down, relative links rewritten from ``root``."""
     text = report.read_text()
     rel = report.parent.relative_to(root).as_posix()
 
@@ -158,7 +211,7 @@ def _embed(report: Path, root: Path, quick: bool) -> str:
         return f"{match.group(1)}({rel}/{target})"
 
     text = re.sub(r"(!?\[[^\]]*\])\(([^)\s]+)\)", link, text)
-    text = re.sub(r"^(#+) ", lambda m: "##" + m.group(1) + " ", text, flags=re.MULTILINE)
+    text = re.sub(r"^(#+) ", lambda m: "#" * depth + m.group(1) + " ", text, flags=re.MULTILINE)
     if quick:  # every table of a quick run carries the label in its first header cell
         lines = text.splitlines()
         for i in range(1, len(lines)):
@@ -184,11 +237,9 @@ def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece], studi
     studies = all_studies() if studies is None else studies
     q = "QUICK " if quick else ""
     label = f"{QUICK_LABEL} " if quick else ""
-    statuses = {p.name: piece_status(p, root, quick) for p in pieces}
-    stale = {p.name for p in pieces if statuses[p.name][0] is False and statuses[p.name][1]}
-    by_name = {s.name: s for s in studies}
-    rows = summary.write_summary_json(root / "summary.json", root, studies,
-                                      lambda r: by_name[r["study"]].piece_of(r) in stale)
+    every = {p.name: p for p in [*(p for s in studies for p in s.pieces), *pieces]}  # the pieces given win
+    statuses = {name: piece_status(p, root, quick) for name, p in every.items()}
+    rows = summary.write_summary_json(root / "summary.json", root, studies, statuses)
     git = versions.git_state()
     lines = [f"# {'QUICK run: ' if quick else ''}dtsim: every study, ours beside the papers", ""]
     if quick:
@@ -198,11 +249,12 @@ def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece], studi
     lines += [f"Written by `python -m training.reproduce{' --quick' if quick else ''}` on "
               f"{platform.processor() or platform.machine()} ({os.cpu_count()} CPUs, {platform.system()}); git "
               f"commit `{git['git_commit']}`. `settings`: `paper` (the paper's epochs, patience, batch size and "
-              "learning rate), `reduced`, `stale` (a finished piece whose dataset or configuration changed since: "
-              "its numbers are of the old data until `make reproduce` runs it again), `not run` (no finished "
-              "piece yet) or `reference` (a published baseline we do not train; paper column only). Every "
-              "headline number, one row "
-              "each, is in [summary.json](summary.json).", ""]
+              "learning rate), `reduced`, `stale` (a finished piece whose code, dataset or configuration changed "
+              "since: its numbers are of the old code or data until `make reproduce` runs it again), `not run` "
+              "(no finished piece yet) or `reference` (a published baseline we do not train; paper column only). "
+              "Every headline number, one row each, with the piece, command, datasets, seeds and code commit it "
+              "came from, is in [summary.json](summary.json); `python -m training.reproduce --verify` checks them "
+              "against the tree.", ""]
     not_run = sum(r["settings"] == "not run" for r in rows)
     lines += [f"## {label}Headline", "", headline(rows, studies, q), "",
               " ".join([f"{len(rows)} rows in summary.json, {not_run} not run yet.", *(s.note for s in studies if
@@ -214,8 +266,14 @@ def write_report(root: Path, data: Path, quick: bool, pieces: list[Piece], studi
               f"## {label}Versions", "", _table([f"{q}package", "version"], _versions()), ""]
     for study in studies:
         report = study.report(root / study.name)
-        lines += [f"## {label}Study {study.name}", ""]
-        lines += [_embed(report, root, quick), ""] if report.exists() else [f"No report yet (`{study.name}`).", ""]
+        lines += [f"## {label}Study {study.name}: {study.title}", ""]
+        own = [r for r in rows if r["study"] == study.name]
+        lines += [study_table(own, study, q), ""]
+        text, _ = discussion(study, own)
+        lines += [text, ""] if text else []
+        lines += [f"### {label}The study's own report", ""]
+        lines += [_embed(report, root, quick, depth=3), ""] if report.exists() else \
+            [f"No report yet (`{study.name}`).", ""]
     path = root / "REPORT.md"
     path.write_text("\n".join(lines))
     return path

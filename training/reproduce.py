@@ -28,10 +28,12 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import fcntl
+import json
 import os
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -44,34 +46,43 @@ PUBLISHED = REPO / "reports"
 LIST_STATUS = {True: "up to date", False: "to run", None: "datasets not here (key not checked)"}
 
 
-def run_pieces(selected: list[Piece], root: Path, quick: bool) -> dict[str, dict[str, Any]]:
+def run_pieces(selected: list[Piece], root: Path, quick: bool, jobs: int = 1) -> dict[str, dict[str, Any]]:
     """Run the pieces that are missing or stale, each a subprocess with ``--resume``; returns name -> record.
 
-    Records (action, command, exit code, wall seconds of this sitting, log, start time) are merged into
-    ``<root>/logs/pieces.json`` after every piece, so an interrupted call keeps what it measured. Only the pieces
-    run by this call are returned.
+    ``jobs`` pieces run at a time (each piece's module uses one torch thread by default, so ``jobs=2`` keeps both
+    cores of the project's machine busy); they start in table order. Records (action, command, exit code, wall
+    seconds of this sitting, log, start time) are merged into ``<root>/logs/pieces.json`` after every piece, so an
+    interrupted call keeps what it measured. Only the pieces run by this call are returned.
     """
     logs = root / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    ran: dict[str, dict[str, Any]] = {}
+    todo = []
     for piece in selected:
         if piece_status(piece, root, quick)[0]:
             print(f"[reproduce] {piece.name}: up to date", flush=True)
-            continue
-        cmd = [sys.executable, "-m", piece.module, *module_args(piece, root, quick), "--resume"]
-        log = logs / f"{piece.name}.log"
-        started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
-        print(f"[reproduce] {piece.name}: {' '.join(cmd[2:])} (log {log})", flush=True)
-        t0 = time.perf_counter()
-        with log.open("a") as handle:
-            code = subprocess.run(cmd, cwd=REPO, stdout=handle, stderr=subprocess.STDOUT,
-                                  env={**os.environ, "MPLBACKEND": "Agg"}).returncode
-        wall = time.perf_counter() - t0
-        print(f"[reproduce] {piece.name}: exit {code} after {wall / 60:.1f} min", flush=True)
-        ran[piece.name] = {"command": " ".join(["python", *cmd[1:]]), "returncode": code, "wall_s": wall,
-                           "log": str(log.relative_to(root)), "started": started, "quick": quick}
-        _merge_record(logs / "pieces.json", piece.name, ran[piece.name])
-    return ran
+        else:
+            todo.append(piece)
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        done = list(pool.map(lambda piece: (piece.name, _run_one(piece, root, quick, logs)), todo))
+    return dict(done)
+
+
+def _run_one(piece: Piece, root: Path, quick: bool, logs: Path) -> dict[str, Any]:
+    """Run one piece's subprocess, its output into ``logs/<piece>.log``; its record, merged into pieces.json."""
+    cmd = [sys.executable, "-m", piece.module, *module_args(piece, root, quick), "--resume"]
+    log = logs / f"{piece.name}.log"
+    started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+    print(f"[reproduce] {piece.name}: {' '.join(cmd[2:])} (log {log})", flush=True)
+    t0 = time.perf_counter()
+    with log.open("a") as handle:
+        code = subprocess.run(cmd, cwd=REPO, stdout=handle, stderr=subprocess.STDOUT,
+                              env={**os.environ, "MPLBACKEND": "Agg"}).returncode
+    wall = time.perf_counter() - t0
+    print(f"[reproduce] {piece.name}: exit {code} after {wall / 60:.1f} min", flush=True)
+    record = {"command": " ".join(["python", *cmd[1:]]), "returncode": code, "wall_s": wall,
+              "log": str(log.relative_to(root)), "started": started, "quick": quick}
+    _merge_record(logs / "pieces.json", piece.name, record)
+    return record
 
 
 def _merge_record(path: Path, name: str, record: dict[str, Any]) -> None:
@@ -84,6 +95,22 @@ def _merge_record(path: Path, name: str, record: dict[str, Any]) -> None:
         records = read_json(path) or {}
         records[name] = record
         mechanism.write_json(path, records)
+
+
+def check_clean(root: Path, allow_dirty: bool) -> None:
+    """Refuse to run pieces into the published ``reports/`` from a tree with uncommitted code (ValueError).
+
+    A published number must name the commit of the code it came from (``dtsim.storage.versions.git_state``:
+    changes under ``reports/`` itself do not count). ``allow_dirty`` runs anyway; the rows then say so.
+    """
+    from dtsim.storage import versions
+
+    resolved = root.resolve()
+    if allow_dirty or not (resolved == PUBLISHED or PUBLISHED in resolved.parents):
+        return
+    if versions.git_state()["git_dirty"]:
+        raise ValueError("the tree has uncommitted changes to tracked code: commit them first, so every published "
+                         "row names its commit (or --allow-dirty: the rows then say the tree was dirty)")
 
 
 def check_root(root: Path, quick: bool) -> None:
@@ -105,11 +132,20 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"comma-separated piece names or studies ({', '.join(STUDIES)})")
     parser.add_argument("--report-only", action="store_true", help="rebuild REPORT.md from the files there")
     parser.add_argument("--list", action="store_true", help="list the pieces and whether each is up to date")
+    parser.add_argument("--verify", action="store_true",
+                        help="check that every row of summary.json agrees with the files, code and datasets here")
+    parser.add_argument("--jobs", type=int, default=1, help="pieces run at a time (default 1)")
+    parser.add_argument("--allow-dirty", action="store_true",
+                        help="run pieces into reports/ from a tree with uncommitted code (flagged in the rows)")
     args = parser.parse_args(argv)
     root = args.root or (Path("results/quick") if args.quick else PUBLISHED)
     try:
         chosen = select(args.pieces)
         check_root(root, args.quick)
+        if args.jobs < 1:
+            raise ValueError(f"--jobs {args.jobs}: must be at least 1")
+        if not (args.list or args.verify or args.report_only):
+            check_clean(root, args.allow_dirty)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -118,12 +154,76 @@ def main(argv: list[str] | None = None) -> int:
             current = piece_status(p, root, args.quick)[0]
             print(f"{p.name:32s} {LIST_STATUS[current]}")
         return 0
+    if args.verify:
+        problems = verify(root, args.data)
+        for problem in problems:
+            print(f"verify: {problem}")
+        print(f"verify: {root / 'summary.json'}: " + (f"{len(problems)} problem(s)" if problems else "every row agrees"
+                                                       " with the files, code and datasets here"))
+        return 1 if problems else 0
     root.mkdir(parents=True, exist_ok=True)
-    records = {} if args.report_only else run_pieces(chosen, root, args.quick)
+    records = {} if args.report_only else run_pieces(chosen, root, args.quick, args.jobs)
     path = write_report(root, args.data, args.quick, all_pieces())
     failed = [n for n, r in records.items() if r["returncode"] != 0]
     print(f"report: {path}" + (f" ({len(failed)} failed piece(s): {', '.join(failed)})" if failed else ""))
     return 1 if failed else 0
+
+
+def verify(root: Path, data: Path, pieces: list[Piece] | None = None) -> list[str]:
+    """Every way ``<root>/summary.json`` disagrees with the tree; empty when each row can be traced.
+
+    Checks: the file holds exactly the rows the metrics files under ``root`` give now (so no row was edited by
+    hand or left behind by a piece that changed), every row has run (none ``not run`` or ``stale``) and carries
+    its trace; its piece's code hash is the code in the tree, its commit is a commit of this repository and the
+    tree was clean; every dataset it names that is here under ``data`` has the manifest sha256 it records; every
+    placeholder of the studies' discussions names a row. ``pieces`` replace the table's pieces of the same name
+    (as in ``training.report_md.write_report``).
+    """
+    from dtsim.storage import versions
+    from training import summary
+    from training.provenance import code_hash
+    from training.report_md import discussion
+    from training.studies import ROW_KEYS, all_studies
+
+    stored = read_json(root / "summary.json")
+    if not isinstance(stored, list):
+        return [f"{root / 'summary.json'}: missing or unreadable (python -m training.reproduce --report-only)"]
+    studies = all_studies()
+    every = {p.name: p for p in [*(p for s in studies for p in s.pieces), *(pieces or [])]}
+    statuses = {name: piece_status(p, root, False) for name, p in every.items()}
+    now = summary.traced_rows(root, studies, statuses)
+    problems = []
+    if json.loads(json.dumps(now)) != stored:
+        changed = [f"{r['study']}/{r['experiment']}/{r['model']}/{r['metric']}" for r in now if r not in stored]
+        problems.append(f"summary.json differs from the rows the metrics files give now ({len(changed)} rows, e.g. "
+                        f"{', '.join(changed[:3]) or 'rows removed'}): python -m training.reproduce --report-only")
+    hashes = {s.name: code_hash(f"training.{s.name}") for s in studies}
+    for r in stored:
+        name = f"{r.get('study')}/{r.get('experiment')}/{r.get('model')}/{r.get('metric')}"
+        if tuple(r) != ROW_KEYS:
+            problems.append(f"{name}: keys {list(r)} are not {list(ROW_KEYS)}")
+            continue
+        if r["settings"] == "reference":
+            continue
+        if r["settings"] in ("not run", "stale"):
+            problems.append(f"{name}: {r['settings']} (piece {r['piece']}: make reproduce)")
+            continue
+        code = r["code"] or {}
+        if code.get("sha256") != hashes.get(r["study"]):
+            problems.append(f"{name}: code hash {code.get('sha256')} is not the tree's {hashes.get(r['study'])}")
+        if not code.get("commit") or versions._git("cat-file", "-e", f"{code['commit']}^{{commit}}") is None:
+            problems.append(f"{name}: code commit {code.get('commit')} is not a commit of this repository")
+        if code.get("dirty") is not False:
+            problems.append(f"{name}: trained from a tree with uncommitted changes (dirty: {code.get('dirty')})")
+        if not r["datasets"]:
+            problems.append(f"{name}: names no dataset")
+        for dataset, sha in (r["datasets"] or {}).items():
+            manifest = Path(data) / dataset / "manifest.json"
+            if manifest.is_file() and mechanism.manifest_sha(manifest.parent) != sha:
+                problems.append(f"{name}: {manifest} is not the dataset it was computed on (sha256 differs)")
+    for study in studies:
+        problems += discussion(study, [r for r in now if r["study"] == study.name])[1]
+    return problems
 
 
 if __name__ == "__main__":

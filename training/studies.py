@@ -33,8 +33,12 @@ STUDIES: dict[str, str] = {
     "point_machine": "training.point_machine.study:STUDY",
 }
 
-#: The keys of a summary row, in their documented order (``training.summary.row``).
-ROW_KEYS = ("study", "experiment", "model", "metric", "ours", "ours_std", "paper", "settings", "device", "wall_s")
+#: The keys of a study's summary row, in their documented order (``training.summary.row``).
+STUDY_ROW_KEYS = ("study", "experiment", "model", "metric", "ours", "ours_std", "paper", "unit", "settings", "device",
+                  "wall_s", "n", "note", "seeds")
+#: The keys ``training.summary.traced_rows`` adds (``training.provenance.trace``): every row of ``summary.json``.
+TRACE_KEYS = ("piece", "command", "datasets", "code")
+ROW_KEYS = (*STUDY_ROW_KEYS, *TRACE_KEYS)
 
 Row = dict[str, Any]
 
@@ -162,17 +166,19 @@ def planned(piece: Piece, root: Path, quick: bool) -> list[tuple[Path, dict[str,
 def piece_status(piece: Piece, root: Path, quick: bool) -> tuple[bool | None, list[dict[str, Any]]]:
     """(up to date, the metrics of its files that exist) of a piece; never up to date without a plan.
 
-    Up to date is None when a dataset the piece reads is not here: its metrics may exist, but their key cannot be
-    checked (neither current nor stale).
+    Up to date is None when a dataset the piece reads is not here and the rest of the key (configuration, code and
+    the datasets that are here) agrees: its metrics may exist, but whether they are current cannot be told. A
+    difference in a part that can be checked makes the piece stale (False) wherever its datasets are.
     """
-    from training.pieces import is_current, key_checkable
+    from training.pieces import is_current, is_stale, key_checkable
 
     files = planned(piece, root, quick)
     if files is None:
         return False, []
     found = [m for m in (metrics_of(path) for path, _ in files) if isinstance(m, dict)]
     if not all(key_checkable(key) for _, key in files):
-        return None, found
+        stale = any(is_stale(path, key) for path, key in files if path.exists())
+        return (False if stale or not found else None), found
     return bool(files) and all(is_current(path, key) for path, key in files), found
 
 
@@ -242,7 +248,7 @@ def check_study(key: str, study: Any) -> list[str]:
     if len(set(ids)) != len(ids):
         problems.append(f"{key}: summary rows repeat an (experiment, model, metric)")
     for r in rows:
-        if tuple(r) != ROW_KEYS or r["study"] != key or r["ours"] is not None:
+        if tuple(r) != STUDY_ROW_KEYS or r["study"] != key or r["ours"] is not None:
             problems.append(f"{key}: row {r} is not an empty row of the study in the documented key order")
             break
         if study.piece_of(r) not in names:

@@ -42,8 +42,12 @@ def cpu_model() -> str:
 
 @functools.lru_cache(maxsize=1)
 def git_state() -> dict[str, object]:
-    """The git commit of the dtsim checkout and whether its tracked files were modified (None when unknown)."""
-    status = _git("status", "--porcelain", "--untracked-files=no")
+    """The git commit of the dtsim checkout and whether its tracked files were modified (None when unknown).
+
+    Changes under ``reports/`` do not count: they are the published results ``make reproduce`` itself rewrites
+    piece after piece, not code.
+    """
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)reports")
     dirty = bool(status) if status is not None else None
     return {"git_commit": _git("rev-parse", "HEAD") or "unknown", "git_dirty": dirty}
 

@@ -29,26 +29,44 @@ def _entry(entry: dict | None, key: str) -> tuple[float | None, float | None]:
     return stats["mean"], stats["std"] if stats.get("n", 1) > 1 else None
 
 
-def _number(value: Any) -> Any:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return value
+#: Models fitted without a seed of their own (the grid search and the data use ``data_seed``).
+CLASSICAL = ("logreg", "svm", "rf", "ridge", "svr")
+
+
+def _test_size(body: dict | None, part: str, fraction: str | None = None) -> int | None:
+    """Records (classification, cross, ablation) or windows (degradation) of the test set behind a part's rows."""
+    if not body:
+        return None
+    if part == "degradation":
+        return (body.get("n_windows") or {}).get("test")
+    if part == "reduced":
+        body = (body.get("fractions") or {}).get(fraction or "", {})
+    records = body.get("n_records")
+    return records.get("test") if isinstance(records, dict) else records
 
 
 def rows(folder: Path) -> list[dict[str, Any]]:
-    """Rows of Tables 5-8, 10 and 11 from the experiment JSON files under ``folder`` (the study's ``--out``)."""
+    """Rows of Tables 5-8, 10 and 11 from the experiment JSON files under ``folder`` (the study's ``--out``).
+
+    Table 7's paper figures are printed as text ("~18 min", "<0.01"): they are parsed to numbers in the row's
+    unit (``training.summary.paper_number``).
+    """
     parts = {n: read_json(folder / f"{n}.json") for n in ("classification", "degradation", "efficiency", "reduced",
                                                           "cross", "ablation")}
     walls = read_json(folder / "wall_times.json") or {}
     out: list[dict[str, Any]] = []
 
-    def add(part: str, experiment: str, model: str, metric: str, ours: tuple, ref: Any) -> None:
+    def add(part: str, experiment: str, model: str, metric: str, ours: tuple, ref: Any, unit: str | None = None,
+            n: int | None = None) -> None:
         body = parts[part] or {}
-        profile = body.get("config", {}).get("profile", "paper")
-        out.append(summary.row(NAME, experiment, model, metric, ours[0], ours[1], _number(ref),
+        config = body.get("config", {})
+        profile = config.get("profile", "paper")
+        paper_value, unit = summary.paper_number(ref, unit)
+        seeds = [int(config["data_seed"])] if model in CLASSICAL and "data_seed" in config else None
+        out.append(summary.row(NAME, experiment, model, metric, ours[0], ours[1], paper_value,
                                "paper" if profile == "paper" else "reduced", summary.device_text(body.get("device")),
-                               walls.get(part)))
+                               walls.get(part), unit=unit, n=_test_size(parts[part], part) if n is None else n,
+                               seeds=seeds))
 
     models = (parts["classification"] or {}).get("models", {})
     for metric, values in paper.TABLE5.items():
@@ -62,17 +80,17 @@ def rows(folder: Path) -> list[dict[str, Any]]:
     for m in paper.MODELS:
         e = eff.get(m)
         add("efficiency", "table7_efficiency", m, "inference_ms",
-            (e["inference"]["median_ms"], None) if e else (None, None), paper.TABLE7["inference_ms"][m])
+            (e["inference"]["median_ms"], None) if e else (None, None), paper.TABLE7["inference_ms"][m], "ms")
         add("efficiency", "table7_efficiency", m, "size_mb", (e["size_mb"], None) if e else (None, None),
-            paper.TABLE7["size_mb"][m])
+            paper.TABLE7["size_mb"][m], "MB")
         add("efficiency", "table7_efficiency", m, "train_s",
-            (e["train_seconds"]["mean"], None) if e else (None, None), paper.TABLE7["training"][m])
+            (e["train_seconds"]["mean"], None) if e else (None, None), paper.TABLE7["training"][m], "s")
     fractions = (parts["reduced"] or {}).get("fractions", {})
     for fraction, values in paper.TABLE8.items():
         models_f = fractions.get(str(fraction), {}).get("models", {})
         for m, ref in values.items():
             add("reduced", f"table8_reduced_{int(fraction * 100)}pct", m, "macro_f1",
-                _entry(models_f.get(m), "macro_f1"), ref)
+                _entry(models_f.get(m), "macro_f1"), ref, n=_test_size(parts["reduced"], "reduced", str(fraction)))
     cross = (parts["cross"] or {}).get("models", {})
     for m, ref in paper.TABLE10["cross"].items():
         add("cross", "table10_cross_generator", m, "macro_f1", _entry(cross.get(m), "macro_f1"), ref)

@@ -1,0 +1,63 @@
+"""The code hash of a piece: which edits make which pieces stale."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from training import provenance, studies
+
+
+def _copy_code(to: Path) -> Path:
+    """The repository's own packages (Python files only) under ``to``."""
+    for package in provenance.OWN_PACKAGES:
+        shutil.copytree(provenance.REPO / package, to / package, ignore=lambda d, names: [
+            n for n in names if not (n.endswith(".py") or (Path(d) / n).is_dir()) or n == "__pycache__"])
+    return to
+
+
+def _keys(monkeypatch, root: Path) -> dict[str, dict]:
+    """Every piece's planned key with the code read from ``root``."""
+    monkeypatch.setattr(provenance, "REPO", root)
+    return {p.name: [key for _, key in studies.planned(p, root / "reports", False)] for p in studies.all_pieces()}
+
+
+def test_an_edited_model_file_makes_exactly_its_pieces_stale(tmp_path, monkeypatch):
+    root = _copy_code(tmp_path / "repo")
+    before = _keys(monkeypatch, root)
+    models = root / "training" / "point_machine" / "models.py"
+    text = models.read_text()
+    # A docstring, a comment and the layout are not code: nothing changes.
+    models.write_text(text.replace('"""The three deep models', '"""Three deep models', 1) + "\n# a comment\n\n")
+    assert _keys(monkeypatch, root) == before
+    models.write_text(text.replace("dropout: float = 0.3", "dropout: float = 0.31", 1))  # an edit of the code
+    after = _keys(monkeypatch, root)
+    changed = {name for name in before if after[name] != before[name]}
+    assert changed == {p.name for p in studies.load_study("point_machine").pieces}
+    # The engine they share reaches every study.
+    engine = root / "training" / "pieces.py"
+    engine.write_text(engine.read_text() + "\nEXTRA = 1\n")
+    assert all(k != before[name] for name, k in _keys(monkeypatch, root).items())
+
+
+def test_the_closure_follows_lazy_and_relative_imports_but_not_the_contract_module(tmp_path):
+    files = provenance.closure(["training.point_machine", "training.point_machine.__main__"])
+    assert {"training.point_machine.models", "training.point_machine.train", "training.pieces",
+            "dtsim.storage.versions", "training"} <= set(files)
+    assert "training.point_machine.study" not in files  # read by make reproduce, not run by the piece
+    pkg = tmp_path / "training" / "demo"
+    pkg.mkdir(parents=True)
+    (tmp_path / "training" / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("from . import a\n")
+    (pkg / "a.py").write_text("def f():\n    from .b import g\n    return g()\n")
+    (pkg / "b.py").write_text("def g():\n    return 1\n")
+    (pkg / "c.py").write_text("X = 1\n")
+    assert set(provenance.closure(["training.demo"], tmp_path)) == {"training", "training.demo", "training.demo.a",
+                                                                    "training.demo.b"}
+    before = provenance.code_hash("training.demo", tmp_path)
+    (pkg / "c.py").write_text("X = 2\n")  # not imported: not the piece's code
+    assert provenance.code_hash("training.demo", tmp_path) == before
+    (pkg / "b.py").write_text("def g():\n    return 2\n")
+    assert provenance.code_hash("training.demo", tmp_path) != before
+    with pytest.raises(ValueError, match="is not a package"):
+        provenance.code_hash("training.nope", tmp_path)
