@@ -10,6 +10,7 @@ OVERWRITE ?=
 WORKERS ?= 2
 QUICK  ?=
 PIECES ?=
+JOBS   ?= 2
 
 .PHONY: venv datasets test bench lint ablation reproduce clean
 
@@ -50,9 +51,10 @@ ablation: $(STAMP)
 
 # Train and evaluate every study piece by piece into reports/ (tracked; needs `make datasets`): only missing or
 # stale pieces run, an interrupted one resumes. PIECES=gru_classifier (a study) or PIECES=gru_classifier_gru_window,lstm_twin_sim selects;
-# QUICK=1: reduced epochs and seeds into results/quick/ (labelled QUICK), never into reports/.
+# QUICK=1: reduced epochs and seeds into results/quick/ (labelled QUICK), never into reports/. JOBS pieces run at
+# a time (default 2, one torch thread each).
 reproduce: $(STAMP) ablation
-	$(PY) -m training.reproduce $(if $(QUICK),--quick) $(if $(PIECES),--pieces $(PIECES))
+	$(PY) -m training.reproduce --jobs $(JOBS) $(if $(QUICK),--quick) $(if $(PIECES),--pieces $(PIECES))
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

@@ -16,10 +16,11 @@ def _copy_code(to: Path) -> Path:
     return to
 
 
-def _keys(monkeypatch, root: Path) -> dict[str, dict]:
-    """Every piece's planned key with the code read from ``root``."""
+def _keys(monkeypatch, root: Path) -> dict[str, list]:
+    """Every piece's planned code hash with the code read from ``root`` (the datasets' part is not at stake)."""
     monkeypatch.setattr(provenance, "REPO", root)
-    return {p.name: [key for _, key in studies.planned(p, root / "reports", False)] for p in studies.all_pieces()}
+    return {p.name: [key["code_sha256"] for _, key in studies.planned(p, root / "reports", False)]
+            for p in studies.all_pieces()}
 
 
 def test_an_edited_model_file_makes_exactly_its_pieces_stale(tmp_path, monkeypatch):

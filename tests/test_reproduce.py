@@ -205,3 +205,30 @@ def test_verify_names_every_row_that_cannot_be_traced(tiny_datasets, tmp_path):
     problems = reproduce.verify(root, data.parent, [piece])
     assert any("code hash 0000000000000000 is not the tree's" in p for p in problems)
     assert reproduce.main(["--verify", "--root", str(root), "--data", str(data.parent)]) == 1
+
+
+def test_pieces_run_side_by_side_but_never_before_the_pieces_they_read():
+    import threading
+    import time as clock
+
+    order, lock, live, most = [], threading.Lock(), [0], [0]
+
+    def run(piece):
+        with lock:
+            order.append(("start", piece.name))
+            live[0] += 1
+            most[0] = max(most[0], live[0])
+        clock.sleep(0.05)
+        with lock:
+            live[0] -= 1
+            order.append(("end", piece.name))
+        return {"returncode": 1 if piece.name == "toy_bad" else 0}
+
+    todo = [Piece("toy_train", "toy", "", ()), Piece("toy_other", "toy", "", ()),
+            Piece("toy_reads", "toy", "", (), after=("toy_train",)), Piece("toy_bad", "toy", "", ()),
+            Piece("toy_after_bad", "toy", "", (), after=("toy_bad",))]
+    records = reproduce._schedule(todo, 2, run)
+    assert most[0] == 2  # two at a time
+    assert order.index(("end", "toy_train")) < order.index(("start", "toy_reads"))
+    assert records["toy_after_bad"] == {"returncode": None, "skipped": "toy_bad failed", "wall_s": 0.0}
+    assert ("start", "toy_after_bad") not in order and len(records) == 5

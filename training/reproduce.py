@@ -33,7 +33,8 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -62,9 +63,36 @@ def run_pieces(selected: list[Piece], root: Path, quick: bool, jobs: int = 1) ->
             print(f"[reproduce] {piece.name}: up to date", flush=True)
         else:
             todo.append(piece)
+    return _schedule(todo, jobs, lambda piece: _run_one(piece, root, quick, logs))
+
+
+def _schedule(todo: list[Piece], jobs: int, run: Callable[[Piece], dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Run ``todo`` with at most ``jobs`` at a time, in order, each only after the pieces it comes ``after``.
+
+    A piece waits for those of its ``after`` pieces that are also to run; when one of them failed it does not run
+    (its record says which, with return code None).
+    """
+    names = {p.name for p in todo}
+    records: dict[str, dict[str, Any]] = {}
+    pending, running = list(todo), {}
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        done = list(pool.map(lambda piece: (piece.name, _run_one(piece, root, quick, logs)), todo))
-    return dict(done)
+        while pending or running:
+            for piece in list(pending):
+                waits = [n for n in piece.after if n in names]
+                failed = [n for n in waits if n in records and records[n]["returncode"] != 0]
+                if failed:
+                    pending.remove(piece)
+                    records[piece.name] = {"returncode": None, "skipped": f"{', '.join(failed)} failed",
+                                           "wall_s": 0.0}
+                    print(f"[reproduce] {piece.name}: not run ({', '.join(failed)} failed)", flush=True)
+                elif len(running) < max(1, jobs) and all(n in records for n in waits):
+                    pending.remove(piece)
+                    running[pool.submit(run, piece)] = piece
+            if running:
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    records[running.pop(future).name] = future.result()
+    return records
 
 
 def _run_one(piece: Piece, root: Path, quick: bool, logs: Path) -> dict[str, Any]:
@@ -164,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     records = {} if args.report_only else run_pieces(chosen, root, args.quick, args.jobs)
     path = write_report(root, args.data, args.quick, all_pieces())
-    failed = [n for n, r in records.items() if r["returncode"] != 0]
+    failed = [n for n, r in records.items() if r["returncode"] != 0]  # a skipped piece (None) too
     print(f"report: {path}" + (f" ({len(failed)} failed piece(s): {', '.join(failed)})" if failed else ""))
     return 1 if failed else 0
 

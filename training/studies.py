@@ -56,6 +56,8 @@ class Piece:
         plan: ``module:function`` returning [(metrics JSON path, key)] for an argument list, without needing the
             datasets (a missing one has None in the key: ``training.pieces.piece_key``); "" when the piece cannot
             tell (it then always runs, and the module's own ``--resume`` skips what is done).
+        after: names of the pieces whose output this one reads (e.g. the weights another trains): ``make
+            reproduce`` starts it only once they have finished (when they run in the same call).
     """
 
     name: str
@@ -64,6 +66,7 @@ class Piece:
     args: tuple[str, ...]
     quick_args: tuple[str, ...] = ()
     plan: str = ""
+    after: tuple[str, ...] = ()
 
     @property
     def module(self) -> str:
@@ -231,6 +234,8 @@ def check_study(key: str, study: Any) -> list[str]:
     for p in study.pieces:
         if p.study != key or not p.name.startswith(f"{key}_"):
             problems.append(f"{key}: piece {p.name!r} (study {p.study!r}) does not carry the study's name")
+        if not set(p.after) <= set(names[:names.index(p.name)]):
+            problems.append(f"{key}: piece {p.name!r} comes after {p.after}, not all earlier pieces of the study")
         if p.plan:
             module, _, function = p.plan.partition(":")
             if not callable(getattr(importlib.import_module(module), function, None)):

@@ -113,13 +113,14 @@ class Config:
             raise ValueError(f"n_samples={self.n_samples} must be a multiple of 100 (LSTM subsequences, segments)")
 
     def datasets_of(self, experiment: str) -> dict[str, str]:
-        """The datasets an experiment reads (their manifests key its piece)."""
+        """The datasets an experiment reads, by their names under ``data/`` (their manifests key its piece)."""
         if experiment == "degradation":
-            return {"degradation": self.data_degradation}
-        sets = {"a": self.data, **({"b": self.data_b} if experiment == "cross" else {})}
+            return {"point_machine_degradation": self.data_degradation}
+        sets = {"point_machine": self.data, **({"point_machine_b": self.data_b} if experiment == "cross" else {})}
         if experiment == "ablation":
             root = Path(self.ablation_root)
-            sets.update({f.parent.name: str(f.parent) for f in sorted(root.glob("*/manifest.json"))})
+            sets.update({f"point_machine_ablation/{f.parent.name}": str(f.parent)
+                         for f in sorted(root.glob("*/manifest.json"))})
         return sets
 
     def piece_key(self, experiment: str) -> dict:

@@ -29,6 +29,8 @@ def _entry(entry: dict | None, key: str) -> tuple[float | None, float | None]:
     return stats["mean"], stats["std"] if stats.get("n", 1) > 1 else None
 
 
+#: Experiment -> the pieces whose saved models it reads (the classification's, in ``<out>/models``).
+AFTER = {e: (f"{NAME}_classification",) for e in ("cross", "ablation", "efficiency")}
 #: Models fitted without a seed of their own (the grid search and the data use ``data_seed``).
 CLASSICAL = ("logreg", "svm", "rf", "ridge", "svr")
 
@@ -128,7 +130,7 @@ STUDY = Study(
     datasets={"point_machine": "point_machine", "point_machine_b": "point_machine",
               "point_machine_degradation": "point_machine_degradation", "point_machine_ablation": "point_machine"},
     pieces=tuple(Piece(f"{NAME}_{e}", NAME, f"Point machine: {e}", (e,), ("--quick",),
-                       "training.point_machine.__main__:plan") for e in EXPERIMENTS),
+                       "training.point_machine.__main__:plan", AFTER.get(e, ())) for e in EXPERIMENTS),
     rows=rows,
     piece_of=piece_of,
     report=report,
