@@ -6,6 +6,7 @@ Constants of the arm that are not in the MJCF (MuJoCo has no joint speed limit) 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -40,6 +41,12 @@ FAULT_KINDS = ("lock_grid", "lock_continuous", "partial", "compound")
 class TrajectoryConfig:
     """The two squares of a run and how they are randomised (all ranges are (min, max), drawn uniformly).
 
+    Square geometry: side ``side_m``; square 1's centre ``centre_*_m``; its plane turned by ``plane_yaw_deg`` about
+    the vertical, then tilted by ``plane_tilt_deg`` about the horizontal axis at azimuth ``plane_tilt_axis_deg``; the
+    tool yawed by U[-``tool_yaw_deg``, ``tool_yaw_deg``]. A degenerate range (min = max), or ``tool_yaw_deg = 0``,
+    fixes that quantity for every run. Speed profile: each side's share of its square's window is
+    Dirichlet(``side_time_concentration``) per square, or, with ``fixed_speed_profile``, a quarter for every side.
+
     ``max_drive_fraction``: the planner redraws a square whose planned torque exceeds this fraction of a drive's
     torque (the rest is the margin for the unknown payload, the friction spread and the servo's corrections).
     """
@@ -49,9 +56,12 @@ class TrajectoryConfig:
     centre_x_m: tuple[float, float] = (0.30, 0.40)
     centre_y_m: tuple[float, float] = (-0.10, 0.12)
     centre_z_m: tuple[float, float] = (0.42, 0.50)
-    plane_tilt_deg: float = 15.0
+    plane_tilt_deg: tuple[float, float] = (0.0, 15.0)
+    plane_tilt_axis_deg: tuple[float, float] = (0.0, 360.0)
+    plane_yaw_deg: tuple[float, float] = (0.0, 90.0)
     tool_yaw_deg: float = 15.0
     side_time_concentration: float = 40.0
+    fixed_speed_profile: bool = False
     max_drive_fraction: float = 0.75
 
     def __post_init__(self) -> None:
@@ -62,7 +72,9 @@ class TrajectoryConfig:
         check_interval("trajectory.centre_x_m", self.centre_x_m, 0.2, 0.5)
         check_interval("trajectory.centre_y_m", self.centre_y_m, -0.3, 0.3)
         check_interval("trajectory.centre_z_m", self.centre_z_m, 0.35, 0.75)
-        check_range("trajectory.plane_tilt_deg", self.plane_tilt_deg, 0.0, 45.0)
+        check_interval("trajectory.plane_tilt_deg", self.plane_tilt_deg, 0.0, 45.0)
+        check_interval("trajectory.plane_tilt_axis_deg", self.plane_tilt_axis_deg, 0.0, 360.0)
+        check_interval("trajectory.plane_yaw_deg", self.plane_yaw_deg, 0.0, 90.0)
         check_range("trajectory.tool_yaw_deg", self.tool_yaw_deg, 0.0, 45.0)
         check_range("trajectory.side_time_concentration", self.side_time_concentration, 1.0, 1e6)
         check_range("trajectory.max_drive_fraction", self.max_drive_fraction, 0.01, 10.0)
@@ -196,18 +208,63 @@ def class_map(config: Config) -> list[ClassInfo]:
         ClassInfo(i, name, fault) for i, (name, fault) in enumerate(faults, start=1)]
 
 
+#: Our randomised arm (every factor below drawn per run: the defaults of ``Config``), the harder benchmark.
+RANDOMISED = Config(dataset_name=f"{SYSTEM}_randomised")
+#: The paper's set-up (its sections 3.1-3.2): every run traces the same two predefined squares at the same pace, with
+#: the same payload and friction; runs differ only by their fault and their sensor noise. The fixed values are ours,
+#: each inside the randomised range (``docs/staubli_tx60.md``, "The paper preset"): a 3 cm square centred at
+#: (0.35, 0, 0.46) m, its plane turned 45 deg and tilted 10 deg about the x axis (so that every joint's reference moves
+#: in the 0.1 s after every onset but the 0.4 s rest), the tool untwisted, every side a quarter of its square's 0.4 s;
+#: 0.5 kg payload, nominal friction, sigma_q 3e-4 rad and sigma_ee 0.3 mm.
+PAPER = Config(
+    trajectory=TrajectoryConfig(side_m=(0.03, 0.03), centre_x_m=(0.35, 0.35), centre_y_m=(0.0, 0.0),
+                                centre_z_m=(0.46, 0.46), plane_tilt_deg=(10.0, 10.0), plane_tilt_axis_deg=(0.0, 0.0),
+                                plane_yaw_deg=(45.0, 45.0), tool_yaw_deg=0.0, fixed_speed_profile=True),
+    randomisation=RandomisationConfig(payload_kg=(0.5, 0.5), friction_scale=(1.0, 1.0), noise_q_rad=(3e-4, 3e-4),
+                                      noise_ee_m=(3e-4, 3e-4)))
+#: The randomisation factors of the gap ablation: factor -> (config section, the fields ``RANDOMISED`` draws it by).
+FACTORS = {
+    "paths": ("trajectory", ("side_m", "centre_x_m", "centre_y_m", "centre_z_m", "plane_tilt_deg",
+                             "plane_tilt_axis_deg", "plane_yaw_deg", "tool_yaw_deg")),
+    "speed": ("trajectory", ("side_time_concentration", "fixed_speed_profile")),
+    "payload": ("randomisation", ("payload_kg",)),
+    "friction": ("randomisation", ("friction_scale",)),
+    "noise": ("randomisation", ("noise_q_rad", "noise_ee_m")),
+}
+
+
+def switch_on(config: Config, factor: str, **changes: object) -> Config:
+    """``config`` with one factor of :data:`FACTORS` drawn per run as in ``RANDOMISED``, the rest as they are.
+
+    Args:
+        config: the starting config (the paper's, for the ablation).
+        factor: a key of :data:`FACTORS`.
+        **changes: further top-level fields to replace (``dataset_name``, ``runs_per_class``, ...).
+    """
+    section, names = FACTORS[factor]
+    drawn = getattr(RANDOMISED, section)
+    part = dataclasses.replace(getattr(config, section), **{n: getattr(drawn, n) for n in names})
+    return dataclasses.replace(config, **{section: part}, **changes)
+
+
 TINY = Config(runs_per_class=1, runs_per_shard=13)
-PAPER = Config()
-#: Beyond the paper (its section 6), each in its own dataset folder: the lock instant anywhere in 0.05-0.9 s, for
-#: onset regression;
+#: Beyond the paper (its section 6), each in its own dataset folder and randomised like ``RANDOMISED``: the lock
+#: instant anywhere in 0.05-0.9 s, for onset regression;
 ONSET = Config(dataset_name=f"{SYSTEM}_onset", runs_per_class=400, fault=FaultConfig(kind="lock_continuous"))
 #: partial faults: stiffening joints and weakened drives at graded severities, from a continuous onset;
 PARTIAL = Config(dataset_name=f"{SYSTEM}_partial", runs_per_class=100, fault=FaultConfig(kind="partial"))
 #: compound faults: two joints locking at different instants.
 COMPOUND = Config(dataset_name=f"{SYSTEM}_compound", runs_per_class=100,
                   fault=FaultConfig(kind="compound", onset_s=(0.05, 0.5)))
-PRESETS = {"tiny": TINY, "paper": PAPER, "onset": ONSET, "partial": PARTIAL, "compound": COMPOUND}
+PRESETS = {"tiny": TINY, "paper": PAPER, "randomised": RANDOMISED, "onset": ONSET, "partial": PARTIAL,
+           "compound": COMPOUND}
+#: The gap ablation at full size (the runs of ``paper``): ``paper_plus_<factor>``, into
+#: ``staubli_tx60_paper_plus_<factor>``.
+PRESETS.update({f"paper_plus_{f}": switch_on(PAPER, f, dataset_name=f"{SYSTEM}_paper_plus_{f}") for f in FACTORS})
+#: Tiny versions for tests: ``tiny`` is the randomised arm's; ``tiny_paper``, ``tiny_paper_plus_<factor>``.
+PRESETS.update({f"tiny_{name}": dataclasses.replace(PRESETS[name], runs_per_class=1, runs_per_shard=13)
+                for name in ("paper", *(f"paper_plus_{f}" for f in FACTORS))})
 PRESETS.update({f"tiny_{name}": Config(dataset_name=PRESETS[name].dataset_name, runs_per_class=runs,
                                        runs_per_shard=per_shard, fault=PRESETS[name].fault)
                 for name, runs, per_shard in (("onset", 2, 7), ("partial", 1, 13), ("compound", 1, 11))})
-DATASETS = ("paper",)
+DATASETS = ("paper", "randomised")

@@ -67,14 +67,15 @@ def draw_trajectory(config: Config, joint_range: np.ndarray, rng: np.random.Gene
     for _attempt in range(100):
         side = float(rng.uniform(*tr.side_m))
         centre = np.array([rng.uniform(*tr.centre_x_m), rng.uniform(*tr.centre_y_m), rng.uniform(*tr.centre_z_m)])
-        tilt_axis = np.array([math.cos(a := rng.uniform(0, 2 * math.pi)), math.sin(a), 0.0])
-        tilt = math.radians(rng.uniform(0.0, tr.plane_tilt_deg))
-        yaw = rng.uniform(0.0, math.pi / 2)
+        tilt_axis = np.array([math.cos(a := rng.uniform(*np.radians(tr.plane_tilt_axis_deg))), math.sin(a), 0.0])
+        tilt = math.radians(rng.uniform(*tr.plane_tilt_deg))
+        yaw = rng.uniform(*np.radians(tr.plane_yaw_deg))
         frame = rotation(tilt_axis, tilt) @ rotation(np.array([0.0, 0.0, 1.0]), yaw)
         u, v, n = frame[:, 0], frame[:, 1], frame[:, 2]
         tool_yaw = math.radians(rng.uniform(-tr.tool_yaw_deg, tr.tool_yaw_deg))
         tool = rotation(np.array([0.0, 0.0, 1.0]), tool_yaw) @ TILTED_TOOL
-        side_times = [rng.dirichlet(np.full(4, tr.side_time_concentration)) for _ in tr.square_windows_s]
+        side_times = [np.full(4, 0.25) if tr.fixed_speed_profile
+                      else rng.dirichlet(np.full(4, tr.side_time_concentration)) for _ in tr.square_windows_s]
         start = centre - 0.5 * side * (u + v)
         pos = square_path(config, start, side, [(u, v), (u, n)], side_times)
         q_ref = opw_ik(TX60_OPW, np.broadcast_to(tool, (pos.shape[0], 3, 3)), pos)
