@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import subprocess
@@ -20,7 +21,9 @@ from dtsim.seeding import run_rng
 from dtsim.storage.shards import iter_dataset, validate_dataset, validate_shard
 from generators import REGISTRY
 from generators import staubli_tx60 as tx
+from generators.staubli_tx60.config import switch_on
 from generators.staubli_tx60.lab.figure import tool_path
+from generators.staubli_tx60.lab.tracking import tracking
 
 CLEAN = dataclasses.replace(
     tx.TINY, randomisation=dataclasses.replace(tx.TINY.randomisation, noise_q_rad=(0.0, 0.0), noise_ee_m=(0.0, 0.0))
@@ -124,8 +127,10 @@ def _reference(generator, run_index):
     return q_ref, params
 
 
-def test_nominal_runs_trace_their_squares_without_saturating(generator):
-    """On a few runs: tool within max(1 mm, 2 % of the side), every drive below its torque."""
+@pytest.mark.parametrize("preset", ["paper", "randomised"])
+def test_nominal_runs_trace_their_squares_without_saturating(preset):
+    """On a few runs: tool within max(1 mm, 2 % of the side), every drive below its torque, on both set-ups."""
+    generator = tx.Generator(tx.PRESETS[preset])
     for run_index in (0, 49, 98, 147):
         params, q_ref, _, _ = generator.draw_run(run_rng(11, run_index), generator.classes[0])
         sensors, _ = generator.sim.simulate(q_ref, params, [])
@@ -135,6 +140,15 @@ def test_nominal_runs_trace_their_squares_without_saturating(generator):
         assert (np.abs(np.gradient(q_ref, CLEAN.physics_dt_s, axis=0)) <= tx.RATED_SPEED_RAD_S).all()
 
 
+def test_tracking_reports_one_figure_for_the_paper_squares():
+    """``lab.tracking``: the paper preset's nominal runs are one motion, so all percentiles of the tool error agree."""
+    figures = tracking("tiny_paper", n_runs=3)
+    errors = list(figures["tool_error_mm"].values())
+    assert 0.0 < errors[0] == errors[-1] <= 1.0
+    assert figures["runs_within_target_pct"] == 100.0 and figures["runs_saturated_pct"] == 0.0
+    assert max(figures["largest_torque_over_drive"]) < 0.95
+
+
 def test_config_rejects_out_of_range_values():
     with pytest.raises(ValueError, match="runs_per_class"):
         dataclasses.replace(tx.TINY, runs_per_class=0)
@@ -142,22 +156,35 @@ def test_config_rejects_out_of_range_values():
         dataclasses.replace(tx.TINY, record_rate_hz=300.0)
     with pytest.raises(ValueError, match="side_m"):
         dataclasses.replace(tx.TINY.trajectory, side_m=(0.05, 0.01))
+    with pytest.raises(ValueError, match="plane_yaw_deg"):
+        dataclasses.replace(tx.TINY.trajectory, plane_yaw_deg=(0.0, 120.0))
     with pytest.raises(ValueError, match="load rating"):
         dataclasses.replace(tx.TINY.randomisation, payload_kg=(0.0, 8.0))
     with pytest.raises(ValueError, match="fault.kind"):
         tx.FaultConfig(kind="melt")
 
 
-def test_every_lock_class_departs_from_its_nominal_twin_within_0_1_s(tiny_datasets):
+@pytest.fixture(scope="module")
+def tiny_paper(tmp_path_factory):
+    """The tiny paper preset (one run per class), seed 7, as ``tiny_datasets`` makes the tiny randomised one."""
+    return generate(REGISTRY, "staubli_tx60", tx.PRESETS["tiny_paper"], tmp_path_factory.mktemp("tx60_paper"),
+                    root_seed=7, workers=1, progress=False)
+
+
+@pytest.mark.parametrize("preset, at_least", [("tiny", 40), ("tiny_paper", 42)])
+def test_every_lock_class_departs_from_its_nominal_twin_within_0_1_s(request, preset, at_least):
     """Observability: the locked run leaves its twin by >= 10 sensor sigmas within 0.1 s, unless the joint is at rest.
 
     Exception, stated: a lock cannot show while the locked joint would not have moved. At 0.4 s the arm holds still
     (square 1 ends at 0.4 s, square 2 starts at 0.5 s), so every J*@0.4s class is at rest for the whole 0.1 s; on
     other instants a run counts as at rest when its locked joint's reference moves less than 10 sigma_q in the window.
+    The paper's squares are chosen so that no joint rests after any other instant: all 42 classes must show.
     """
-    gen = tx.Generator(tx.TINY)
+    folder = (request.getfixturevalue("tiny_datasets")["staubli_tx60"] if preset == "tiny"
+              else request.getfixturevalue("tiny_paper"))
+    gen = tx.Generator(tx.PRESETS[preset])
     at_rest, observed = [], []
-    for run in iter_dataset(tiny_datasets["staubli_tx60"]):
+    for run in iter_dataset(folder):
         if run.class_id == 0:
             continue
         twin = gen.nominal_twin(run.run_index, run_rng(7, run.run_index))
@@ -177,7 +204,58 @@ def test_every_lock_class_departs_from_its_nominal_twin_within_0_1_s(tiny_datase
         else:
             at_rest.append(run.class_id)
     assert len(observed) + len(at_rest) == 48
-    assert len(observed) >= 40  # 6 classes at 0.4 s, and at most 2 others whose joint happens to rest
+    assert len(observed) >= at_least  # 6 classes at 0.4 s, and (randomised) at most 2 others whose joint rests
+
+
+# ------------------------------------------------------------------------------- the paper's set-up and its ablation
+#: What each factor of the ablation draws, by the keys of a run's ``params``.
+FACTOR_PARAMS = {"paths": {"side_m", "centre_m", "plane_frame", "tool_rotation"}, "speed": {"side_time_fractions"},
+                 "payload": {"payload_kg"}, "friction": {"friction_scale"}, "noise": {"noise_q_rad", "noise_ee_m"}}
+
+
+def test_the_paper_preset_runs_one_motion_that_only_the_fault_and_the_noise_change(tiny_paper):
+    """Every run, whatever its class: the same commanded path and parameters, the same physics up to the onset."""
+    runs = sorted(iter_dataset(tiny_paper), key=lambda r: r.run_index)
+    assert len({r.class_id for r in runs}) == 49
+    first = runs[0]
+    assert first.class_id == 0
+    for run in runs[1:]:
+        assert run.params == first.params
+        np.testing.assert_array_equal(run.channels[:, 9:15], first.channels[:, 9:15])  # q_cmd: the commanded path
+        onset = run.fault["onset_index"]
+        np.testing.assert_array_equal(run.channels[:onset, 15:21], first.channels[:onset, 15:21])  # tau, noise-free
+        # The measured angles differ by the two runs' sensor noise only (sigma_q each), until the onset.
+        diff = run.channels[:onset, :6] - first.channels[:onset, :6]
+        assert 0.0 < np.abs(diff).max() < 6 * np.sqrt(2) * first.params["noise_q_rad"]
+
+
+@pytest.mark.parametrize("preset", ["paper", "randomised", *(f"paper_plus_{f}" for f in tx.FACTORS)])
+def test_each_preset_draws_exactly_its_factors_per_run(preset):
+    """``paper`` draws nothing per run, ``paper_plus_<f>`` only factor f, ``randomised`` all five."""
+    gen, paper = tx.Generator(tx.PRESETS[preset]), tx.Generator(tx.PAPER)
+    drawn = [gen.draw_run(run_rng(3, i), gen.classes[0]) for i in range(6)]
+    params = [d[0] for d in drawn]
+    varying = {k for k in params[0] if any(p[k] != params[0][k] for p in params)}
+    factors = (set(tx.FACTORS) if preset == "randomised" else {preset.removeprefix("paper_plus_")} & set(tx.FACTORS))
+    assert varying == set().union(*(FACTOR_PARAMS[f] for f in factors))
+    fixed = paper.draw_run(run_rng(3, 0), paper.classes[0])[0]
+    assert all(params[0][k] == fixed[k] for k in set(fixed) - varying)  # the rest at the paper's values
+    same_path = not factors & {"paths", "speed"}
+    assert all(np.array_equal(d[1], drawn[0][1]) for d in drawn) == same_path
+
+
+def test_the_paper_values_lie_inside_the_randomised_ranges():
+    """Where the paper gives no number we fix one inside the randomised range; all five factors on = randomised."""
+    for section, names in tx.FACTORS.values():
+        fixed, drawn = getattr(tx.PAPER, section), getattr(tx.RANDOMISED, section)
+        for name in names:
+            value, allowed = getattr(fixed, name), getattr(drawn, name)
+            if isinstance(value, tuple):
+                assert value[0] == value[1] and allowed[0] <= value[0] <= allowed[1], name
+    assert tx.PAPER.trajectory.tool_yaw_deg == 0.0 < tx.RANDOMISED.trajectory.tool_yaw_deg
+    assert tx.PAPER.trajectory.fixed_speed_profile and not tx.RANDOMISED.trajectory.fixed_speed_profile
+    every = functools.reduce(switch_on, tx.FACTORS, tx.PAPER)
+    assert dataclasses.replace(every, dataset_name=tx.RANDOMISED.dataset_name) == tx.RANDOMISED
 
 
 # ---------------------------------------------------------------------------------------------- beyond the paper
