@@ -31,7 +31,7 @@ def _channels() -> list[Channel]:
 
 
 #: A joint moving faster than this many times its rated speed is not physics (no drive turns it that fast; the PD
-#: loop's overshoot stays far below: in the paper dataset the largest recorded |qd| is 0.49 of the rated speed).
+#: loop's overshoot stays far below: the largest recorded |qd| is 0.49 of the rated speed in `randomised`).
 SPEED_FACTOR = 1.5
 
 
