@@ -387,7 +387,7 @@ def test_anchored_twin_is_shift_invariant_in_temperature_and_absolute_one_is_not
 # ------------------------------------------------------------------------------------------------ end to end
 
 
-TINY = ["--max-epochs", "2", "--set", "hidden=8", "--set", "layers=2", "--no-progress", "--seed", "3"]
+TINY = ["--max-epochs", "2", "--set", "hidden=8", "--set", "layers=2", "--no-progress", "--seeds", "3,4"]
 
 
 @pytest.fixture(scope="module")
@@ -406,39 +406,48 @@ def test_main_writes_metrics_figures_checkpoints_and_summary(study):
     code, sim, real, out = study
     assert code == 0
     m = json.loads((out / "sim" / "metrics.json").read_text())
-    assert m["training"]["epochs_run"] == 2 and m["quick"] is False
+    assert m["seeds"] == [3, 4] and [e["seed"] for e in m["per_seed"]] == [3, 4] and m["quick"] is False
     assert m["windows"] == {"train": 4 * 221, "valid": 221, "test": 221}
-    th = m["threshold"]
+    e = m["per_seed"][0]
+    assert e["training"]["epochs_run"] == 2 and e["training"]["seed"] == 3
+    th = e["threshold"]
     assert th["rule"] == "max_ceil" and th["used"] == float(np.ceil(th["raw_max"]))
     for mode in ("no_rpu", "rpu_paper", "rpu_cumulative", "rise_threshold"):
-        s = m["detection"][mode]["samples"]
+        s = e["detection"][mode]["samples"]
         assert s["n"] == 221 and s["tp"] + s["fn"] == 55 and 0 <= s["f1"] <= 1
-        assert m["detection"][mode]["events"]["n_events"] == 2
+        assert e["detection"][mode]["events"]["n_events"] == 2
     assert m["paper_rpu"]["f1"] == 0.8894
-    rule, above = m["threshold_sensitivity"]  # the rule's epsilon and one sensor step above it
+    rule, above = e["threshold_sensitivity"]  # the rule's epsilon and one sensor step above it
     assert rule["epsilon"] == th["used"] and above["epsilon"] == th["used"] + 1.0
     for mode in ("no_rpu", "rpu_paper", "rpu_cumulative"):
-        assert rule[mode]["f1"] == m["detection"][mode]["samples"]["f1"]  # k = 0 is the headline
+        assert rule[mode]["f1"] == e["detection"][mode]["samples"]["f1"]  # k = 0 is the headline
     assert above["no_rpu"]["recall"] <= rule["no_rpu"]["recall"] and above["no_rpu"]["fp"] <= rule["no_rpu"]["fp"]
     assert m["floor_threshold"]["lag"] == 10 and m["floor_threshold"]["n_residuals"] > 0  # set on validation runs
-    for name in ("loss_curves", "residual_histogram", "confusion_no_rpu", "confusion_rpu_paper",
-                 "confusion_rpu_cumulative", "metrics_bar",
-                 "fault_event"):
+    for name in ("confusion_no_rpu", "confusion_rpu_paper", "confusion_rpu_cumulative", "metrics_bar", "fault_event"):
         assert (out / "sim" / f"{name}.png").stat().st_size > 5_000, name
+    for seed in (3, 4):
+        for name in ("loss_curves", "residual_histogram"):
+            assert (out / "sim" / f"seed_{seed}" / f"{name}.png").stat().st_size > 5_000, name
     r = json.loads((out / "real" / "metrics.json").read_text())
     assert r["runs"] == {"normal": [0, 1, 2, 3, 4], "motor6_fault": [5, 6], "too_short": [8]}
-    assert [s["threshold_source"] for s in r["settings"]] == [
-        "held-out normal fold (3-fold CV by run)", "sim validation set", "real normal runs (all)",
-        "fine-tuned: held-out normal fold (3-fold CV by run)"]
-    assert r["settings"][3]["folds"] == r["settings"][0]["folds"]  # (iii) uses (i)'s folds
-    folds = r["settings"][0]["folds"]
-    assert sorted(sum(folds, [])) == [0, 1, 2, 3, 4] and len(folds) == 3
-    for info in r["settings"][0]["training"]:  # cross-validated by run: held-out runs never trained on
-        assert not set(info["train_runs"]) & set(info["held_out_runs"])
-    assert r["settings"][0]["per_run_f1"]["rpu_paper"]["n"] == 6  # 2 faulty runs x 3 folds
-    assert r["settings"][1]["thresholds"][0] == th
+    sources = ["held-out normal fold (3-fold CV by run)", "sim validation set", "real normal runs (all)",
+               "fine-tuned: held-out normal fold (3-fold CV by run)"]
+    assert [s["threshold_source"] for s in r["over_seeds"]] == sources
+    for p in r["per_seed"]:
+        settings = p["settings"]
+        assert [s["threshold_source"] for s in settings] == sources
+        assert settings[3]["folds"] == settings[0]["folds"] == r["folds"]  # (iii) uses (i)'s folds, every seed
+        for info in settings[0]["training"]:  # cross-validated by run: held-out runs never trained on
+            assert not set(info["train_runs"]) & set(info["held_out_runs"])
+            assert info["seed"] == p["seed"] * 1000 + info["fold"]
+        assert settings[0]["per_run_f1"]["rpu_paper"]["n"] == 6  # 2 faulty runs x 3 folds
+    assert sorted(sum(r["folds"], [])) == [0, 1, 2, 3, 4] and len(r["folds"]) == 3
+    assert r["per_seed"][1]["settings"][1]["thresholds"][0] == m["per_seed"][1]["threshold"]  # seed 4's sim twin
     assert r["linear_rpu_reference"] == {"f1_mean": 0.68, "f1_std": 0.25}
-    assert (out / "real" / "per_run_f1.png").exists() and (out / "real" / "fold_2" / "checkpoint.pt").exists()
+    for seed in (3, 4):
+        assert (out / "real" / f"seed_{seed}" / "fold_2" / "checkpoint.pt").exists()
+        assert (out / "real" / f"seed_{seed}" / "finetune_fold_2" / "loss_curves.png").exists()
+    assert (out / "real" / "per_run_f1.png").exists()
     summary = (out / "summary.md").read_text()
     assert "| f1 |" in summary and "88.94 %" in summary and "0.68 +- 0.25" in summary and "QUICK" not in summary
     assert "Simulated base stall" in summary and "Eq. 1 injected" in summary and "(iii)" in summary
@@ -448,22 +457,29 @@ def test_stall_scores_the_sim_twin_unchanged_and_real_eq1_trains_its_own(study):
     _, sim, _, out = study
     sim_m = json.loads((out / "sim" / "metrics.json").read_text())
     stall = json.loads((out / "sim_stall" / "metrics.json").read_text())
-    assert stall["threshold"]["used"] == sim_m["threshold"]["used"]  # epsilon_max from the sim validation set
-    assert stall["twin"]["training"] == sim_m["training"] and not (out / "sim_stall" / "checkpoint.pt").exists()
-    assert stall["detection"]["rpu_paper"]["events"]["n_events"] == 2 and stall["windows"]["test"] == 221
+    for sim_e, stall_e in zip(sim_m["per_seed"], stall["per_seed"], strict=True):
+        assert stall_e["seed"] == sim_e["seed"]
+        assert stall_e["threshold"]["used"] == sim_e["threshold"]["used"]  # epsilon_max from the sim validation set
+        assert stall_e["twin"]["training"] == sim_e["training"]
+        assert stall_e["detection"]["rpu_paper"]["events"]["n_events"] == 2
+    assert not list((out / "sim_stall").rglob("*.pt")) and stall["windows"]["test"] == 221
     eq1 = json.loads((out / "real_eq1" / "metrics.json").read_text())
-    assert eq1["dataset"]["system"] == "armpi_real" and eq1["training"]["epochs_run"] == 2
+    assert eq1["dataset"]["system"] == "armpi_real" and eq1["per_seed"][0]["training"]["epochs_run"] == 2
     assert eq1["piece"]["manifest_sha256"].keys() == {"real_eq1"} and stall["piece"]["manifest_sha256"].keys() == {
         "sim", "stall"}
-    assert eq1["threshold"]["used"] != sim_m["threshold"]["used"] or eq1["standardisation"] != sim_m["standardisation"]
-    ft = torch.load(out / "real" / "finetune_fold_0" / "checkpoint.pt", weights_only=False)
-    ck = torch.load(out / "sim" / "checkpoint.pt", weights_only=False)
-    np.testing.assert_array_equal(ft["scaler_mean"], ck["scaler_mean"])  # fine-tuning keeps the sim scaling
+    assert eq1["piece"]["seeds"] == stall["piece"]["seeds"] == [3, 4]
+    assert (eq1["per_seed"][0]["threshold"]["used"] != sim_m["per_seed"][0]["threshold"]["used"]
+            or eq1["standardisation"] != sim_m["standardisation"])
+    for seed in (3, 4):
+        ft = torch.load(out / "real" / f"seed_{seed}" / "finetune_fold_0" / "checkpoint.pt", weights_only=False)
+        ck = torch.load(out / "sim" / f"seed_{seed}" / "checkpoint.pt", weights_only=False)
+        np.testing.assert_array_equal(ft["scaler_mean"], ck["scaler_mean"])  # fine-tuning keeps the sim scaling
+        assert ck["seed"] == seed and ft["seed"] == 1000 * seed
 
 
 def test_standardisation_comes_from_the_training_runs_only(study):
     _, sim, _, out = study
-    ck = torch.load(out / "sim" / "checkpoint.pt", weights_only=False)
+    ck = torch.load(out / "sim" / "seed_3" / "checkpoint.pt", weights_only=False)
     runs, header = data.load_runs(sim)
     assert header["inputs"] == INPUTS and ck["inputs"] == INPUTS and ck["target_column"] == 17
     train = np.concatenate([r.x for r in runs if r.split == "train"])
@@ -480,12 +496,14 @@ def test_from_checkpoint_reevaluates_without_training(study, tmp_path):
     assert cli.main(["--data", str(sim), "--out", str(out), "--experiment", "sim", "--from-checkpoint",
                     *TINY]) == 0
     after = json.loads((out / "sim" / "metrics.json").read_text())
-    assert after["threshold"] == before["threshold"] and after["detection"] == before["detection"]
+    for a, b in zip(after["per_seed"], before["per_seed"], strict=True):
+        assert a["threshold"] == b["threshold"] and a["detection"] == b["detection"] and a["training"] == b["training"]
+    assert after["over_seeds"] == before["over_seeds"]
 
 
 def test_twin_training_interrupted_mid_epoch_resumes_to_bit_equal_weights(study, tmp_path, cut_training):
     _, sim, _, _ = study
-    cfg = Config(data=str(sim), hidden=8, layers=2, max_epochs=3, patience=3, batch_size=64, seed=3)
+    cfg = Config(data=str(sim), hidden=8, layers=2, max_epochs=3, patience=3, batch_size=64, seeds=(3,))
     runs, header = data.load_runs(sim)
     column = data.target_column(cfg, header)
     train_runs = [r for r in runs if r.split == "train"]
@@ -508,7 +526,7 @@ def test_quick_run_is_labelled(study, tmp_path):
     assert cli.main(["--data", str(sim), "--out", str(tmp_path), "--experiment", "sim", "--quick",
                     "--set", "quick_windows=100", *TINY]) == 0
     m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
-    assert m["quick"] is True and m["training"]["train_windows"] == 100
+    assert m["quick"] is True and m["per_seed"][0]["training"]["train_windows"] == 100
     assert "QUICK RUN" in (tmp_path / "summary.md").read_text()
 
 
@@ -536,8 +554,9 @@ def test_sim_experiment_on_the_registered_armpi_fpv_tiny_preset(tiny_datasets, t
     assert m["inputs"] == header["default_inputs"] and len(m["inputs"]) == 18 and m["target"] == "temperature_6"
     assert m["windows"]["test"] == sum(r.x.shape[0] - 39 for r in runs if r.split == "test")
     n_events = sum(len(r.events) for r in runs if r.split == "test")
-    assert n_events > 0 and m["detection"]["rpu_paper"]["events"]["n_events"] == n_events
-    assert m["detection"]["rpu_paper"]["samples"]["tp"] + m["detection"]["rpu_paper"]["samples"]["fn"] == sum(
+    det = m["per_seed"][0]["detection"]
+    assert n_events > 0 and det["rpu_paper"]["events"]["n_events"] == n_events
+    assert det["rpu_paper"]["samples"]["tp"] + det["rpu_paper"]["samples"]["fn"] == sum(
         int(r.label[39:].sum()) for r in runs if r.split == "test")
     assert (tmp_path / "sim" / "fault_event.png").exists()
 
@@ -559,12 +578,12 @@ def test_real_trained_folds_do_not_key_on_the_simulated_dataset_and_fine_tunes_d
         (tmp_path / name).mkdir()
         (tmp_path / name / "manifest.json").write_text(json.dumps({"name": name}))
     cfg = Config(experiment="real", data=str(tmp_path / "sim"), real=str(tmp_path / "real"))
-    before = {ft: fold_key(cfg, 0, finetune=ft) for ft in (False, True)}
+    before = {ft: fold_key(cfg, 0, ft, 0) for ft in (False, True)}
     piece_before = cfg.piece_key("real")
     (tmp_path / "sim" / "manifest.json").write_text(json.dumps({"name": "sim, regenerated"}))
-    assert fold_key(cfg, 0, finetune=False) == before[False]  # (i): real runs only
-    assert fold_key(cfg, 0, finetune=True) != before[True]  # (iii) starts from the sim twin
-    assert fold_key(cfg, 1, finetune=False) != before[False]
+    assert fold_key(cfg, 0, False, 0) == before[False]  # (i): real runs only
+    assert fold_key(cfg, 0, True, 0) != before[True]  # (iii) starts from the sim twin
+    assert fold_key(cfg, 1, False, 0) != before[False] and fold_key(cfg, 0, False, 1) != before[False]
     assert cfg.piece_key("real") != piece_before  # the piece's results still depend on both
 
 
@@ -574,11 +593,13 @@ def test_threshold_sensitivity_recomputed_at_the_rule_equals_the_headline(study)
 
     _, sim, _, out = study
     m = json.loads((out / "sim" / "metrics.json").read_text())
-    model, scaler, ck = models.load_checkpoint(out / "sim" / "checkpoint.pt")
+    model, scaler, ck = models.load_checkpoint(out / "sim" / "seed_4" / "checkpoint.pt")
     runs, header = data.load_runs(sim)
-    cfg = Config(**{k: v for k, v in m["config"].items() if k in Config.__dataclass_fields__})
+    cfg = Config(**{k: tuple(v) if k == "seeds" else v for k, v in m["config"].items()
+                    if k in Config.__dataclass_fields__})
     rows = evaluate.threshold_sensitivity(model, [r for r in runs if r.split == "test"], scaler, ck["target_column"],
                                           ck["threshold"]["used"], cfg, header["dt"], steps=(0,))
+    e = m["per_seed"][1]
     for mode in ("no_rpu", "rpu_paper", "rpu_cumulative"):
-        assert rows[0][mode]["f1"] == m["detection"][mode]["samples"]["f1"]
-        assert rows[0][mode] == m["threshold_sensitivity"][0][mode]
+        assert rows[0][mode]["f1"] == e["detection"][mode]["samples"]["f1"]
+        assert rows[0][mode] == e["threshold_sensitivity"][0][mode]

@@ -1,26 +1,31 @@
 """Command line of the LSTM twin study: ``python -m training.lstm_twin [options]``.
 
+Every experiment runs once per seed of ``--seeds`` (default 0,1,2; one twin per seed, and per fold for ``real``)
+and reports each seed and the mean and sample std over seeds.
+
 Experiments (``--experiment``):
     sim        ``data/armpi_fpv``: the runs' chronological train/valid/test split attributes (7 : 1.5 : 1.5 by
                session); Eq. 1 faults only in the test sessions.
-    sim_stall  ``data/armpi_fpv_stall``: the sim twin, unchanged (weights, standardisation, epsilon_max), on the
-               test sessions of the simulated base stall. Needs ``<out>/sim/checkpoint.pt``.
+    sim_stall  ``data/armpi_fpv_stall``: each seed's sim twin, unchanged (weights, standardisation, epsilon_max), on
+               the test sessions of the simulated base stall. Needs ``<out>/sim/seed_<seed>/checkpoint.pt``.
     real_eq1   ``data/armpi_real_eq1``: the paper's protocol on the real robot (a twin trained on the real normal
                runs' train split, Eq. 1 injected into the test runs).
     real       ``data/armpi_real``: score the runs whose motor-6 temperature carries labelled faults, (i) with twins
                trained on the real normal runs, K-fold cross-validated by run (epsilon_max from the held-out normal
                fold), (ii) with the sim model and its standardisation (epsilon_max from the sim validation set, and
                from the real normal runs' residuals), (iii) with the sim model fine-tuned on each fold (same folds;
-               ``--set finetune=false`` leaves it out). Needs ``<out>/sim/checkpoint.pt`` for (ii) and (iii).
+               ``--set finetune=false`` leaves it out). Needs every seed's sim checkpoint for (ii) and (iii).
     all        sim, sim_stall, real_eq1, then real.
 
-Outputs under ``--out`` (default results/lstm_twin): one folder per experiment with metrics.json, PNG figures and
-checkpoints, and ``summary.md`` (ours beside the paper's values and the linear-regression RPU reference).
+Outputs under ``--out`` (default results/lstm_twin): one folder per experiment with metrics.json and PNG figures,
+each seed's checkpoints under ``seed_<seed>/``, and ``summary.md`` (ours beside the paper's values and the
+linear-regression RPU reference).
 
 Examples:
     python -m training.lstm_twin --experiment sim --max-epochs 20 --patience 5
     python -m training.lstm_twin --experiment real --folds 3
-    python -m training.lstm_twin --quick                            # minutes: 2 epochs, subsampled windows
+    python -m training.lstm_twin --quick                            # minutes: 2 epochs, subsampled windows, seed 0
+    python -m training.lstm_twin --experiment sim --seeds 0,1,2,3,4  # five twins
     python -m training.lstm_twin --experiment sim --from-checkpoint  # evaluate a saved (or interrupted) run
     python -m training.lstm_twin --resume --device cuda              # continue an interrupted training on a GPU
 """
@@ -35,7 +40,8 @@ from pathlib import Path
 from dtsim.storage.manifest import check_study_dataset, check_study_output
 from training import pieces
 from training.lstm_twin import report
-from training.lstm_twin.config import EXPERIMENTS, LINEAR_RPU_REFERENCE, PAPER_RPU, Config, parse_set
+from training.lstm_twin.config import EXPERIMENTS, LINEAR_RPU_REFERENCE, PAPER_RPU, Config, parse_seeds, parse_set
+from training.lstm_twin.models import missing_sim_twins
 from training.lstm_twin.real import run_real
 from training.lstm_twin.sim import run_sim, run_sim_stall
 
@@ -96,7 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--folds", type=int, default=d.folds, help="real experiment (i): folds over normal runs")
     parser.add_argument("--quick", action="store_true", help="2 epochs, subsampled windows (labelled quick)")
     parser.add_argument("--from-checkpoint", action="store_true", help="sim: evaluate <out>/sim/checkpoint.pt")
-    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--seeds", default=None, metavar="S,S,...",
+                        help=f"one twin per seed, scored per seed and as mean +- std over seeds (default "
+                             f"{','.join(map(str, d.seeds))}; quick: 0)")
     parser.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads (0: every core)")
     parser.add_argument("--device", default=d.device, help="auto (CUDA when available), cpu or cuda")
     parser.add_argument("--resume", action="store_true",
@@ -119,11 +127,12 @@ def config_from_args(args: argparse.Namespace, check_inputs: bool = True) -> Con
         ValueError: a bad value, a missing dataset or a missing checkpoint for ``--from-checkpoint``.
     """
     max_epochs = args.max_epochs if args.max_epochs is not None else (2 if args.quick else Config.max_epochs)
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else ((0,) if args.quick else Config.seeds)
     cfg = Config(data=args.data, real=args.real, stall=args.stall, real_eq1=args.real_eq1, out=args.out,
                  experiment=args.experiment, max_epochs=max_epochs,
                  patience=args.patience, batch_size=args.batch_size, threshold_rule=args.threshold_rule,
                  threshold_margin=args.threshold_margin, folds=args.folds, quick=args.quick,
-                 from_checkpoint=args.from_checkpoint, seed=args.seed, threads=args.threads, device=args.device,
+                 from_checkpoint=args.from_checkpoint, seeds=seeds, threads=args.threads, device=args.device,
                  resume=args.resume)
     cfg = replace(cfg, **parse_set(args.set))
     paths = {"sim": ("--data", cfg.data, "armpi_fpv"), "sim_stall": ("--stall", cfg.stall, "armpi_fpv"),
@@ -133,8 +142,9 @@ def config_from_args(args: argparse.Namespace, check_inputs: bool = True) -> Con
     for option, path, system in (paths[e] for e in _experiments(cfg)):
         check_study_dataset(Path(path), (system,), option)  # the system this experiment reads (else one line)
     check_study_output(Path(cfg.out))
-    if cfg.from_checkpoint and not (Path(cfg.out) / "sim" / "checkpoint.pt").exists():
-        raise ValueError(f"--from-checkpoint: no {Path(cfg.out) / 'sim' / 'checkpoint.pt'}")
+    missing = missing_sim_twins(Path(cfg.out), cfg.seeds)
+    if cfg.from_checkpoint and missing:
+        raise ValueError(f"--from-checkpoint: no {', '.join(map(str, missing))}")
     pieces.resolve_device(cfg.device)
     return cfg
 

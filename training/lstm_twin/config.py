@@ -19,6 +19,12 @@ LINEAR_RPU_REFERENCE = {"f1_mean": 0.68, "f1_std": 0.25}
 
 #: The experiments, in the order ``--experiment all`` runs them (each needs the ones before it that it evaluates).
 EXPERIMENTS = ("sim", "sim_stall", "real_eq1", "real")
+#: Seed of the data choices that every seed shares: the real experiment's folds and the quick-mode subsamples. They
+#: are a split of the data (like a dataset's split attributes), so the spread over seeds is the twin's own training
+#: randomness (initial weights, dropout, shuffling) over the same windows.
+DATA_SEED = 0
+#: Fold k of the real experiment trains under seed ``seed * FOLD_SEED_STRIDE + k`` (:func:`fold_seed`).
+FOLD_SEED_STRIDE = 1000
 
 
 @dataclass(frozen=True)
@@ -48,7 +54,7 @@ class Config:
     threshold_margin: float = 0.0  # degC added after the rule
     folds: int = 3  # real experiment (i): folds over the real normal runs
     finetune: bool = True  # real experiment (iii): the sim twin fine-tuned on each fold's real normal runs
-    seed: int = 0
+    seeds: tuple[int, ...] = (0, 1, 2)  # one twin per seed and experiment (per fold for real), scored per seed
     threads: int = 1
     quick: bool = False
     quick_windows: int = 2000  # quick mode: training and validation-loss windows drawn per set
@@ -64,6 +70,8 @@ class Config:
                           ("max_epochs", 1), ("patience", 1), ("folds", 2), ("threads", 0), ("quick_windows", 1)):
             if getattr(self, name) < low:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be at least {low}")
+        if self.folds > FOLD_SEED_STRIDE:
+            raise ValueError(f"folds={self.folds!r} must be at most {FOLD_SEED_STRIDE} (fold_seed)")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout={self.dropout!r} is out of range [0, 1)")
         if not self.learning_rate > 0:
@@ -74,6 +82,7 @@ class Config:
         if self.threshold_margin < 0:
             raise ValueError(f"threshold_margin={self.threshold_margin!r} must be non-negative")
         rpu.parse_threshold_rule(self.threshold_rule)
+        check_seeds(self.seeds)
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device={self.device!r} must be auto, cpu or cuda")
 
@@ -82,11 +91,12 @@ class Config:
         """Steps a window covers (40): the first last-point index is span - 1."""
         return self.input_len + self.pred_len
 
-    def piece_key(self, experiment: str) -> dict:
-        """The piece key of one experiment: the hash of the config fields it uses and its datasets' manifests.
+    def piece_key(self, experiment: str, seed: int | None = None) -> dict:
+        """The piece key of one experiment: its seeds, the hash of the config fields it uses, its datasets' manifests.
 
         ``sim_stall`` and ``real`` also key on the simulated dataset, whose twin they evaluate (and, for ``real``
-        (iii), fine-tune).
+        (iii), fine-tune). With ``seed``: the key of that one seed's training (its training state), which hashes the
+        config without ``seeds``, so adding a seed to the list leaves the other seeds' trainings valid.
         """
         from dataclasses import asdict
 
@@ -99,12 +109,42 @@ class Config:
         only_real = () if experiment == "real" else ("folds", "finetune")
         ignore = (*pieces.NON_SEMANTIC, "experiment", "from_checkpoint", *unused, *only_real)
         datasets = {d: paths[d] for d in uses[experiment]}
-        return {"experiment": experiment, **pieces.piece_key(asdict(self), datasets, ignore)}
+        if seed is not None:
+            return {"experiment": experiment, "seed": seed,
+                    **pieces.piece_key(asdict(self), datasets, (*ignore, "seeds"))}
+        return {"experiment": experiment, "seeds": list(self.seeds), **pieces.piece_key(asdict(self), datasets, ignore)}
 
     @property
     def subsample_limit(self) -> int | None:
         """Windows drawn per set in quick mode; None (every window) otherwise."""
         return self.quick_windows if self.quick else None
+
+
+def fold_seed(seed: int, fold: int) -> int:
+    """The seed of fold ``fold``'s twin for seed ``seed`` (seed 0's folds train under 0, 1, 2 ...; no two collide)."""
+    return seed * FOLD_SEED_STRIDE + fold
+
+
+def check_seeds(seeds: tuple[int, ...]) -> None:
+    """Raise ValueError unless ``seeds`` is a non-empty tuple of distinct non-negative ints."""
+    if (not isinstance(seeds, tuple) or not seeds or len(set(seeds)) != len(seeds)
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+        raise ValueError(f"seeds={seeds!r} must be distinct non-negative integers, at least one")
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"0,1,2"`` -> (0, 1, 2).
+
+    Raises:
+        ValueError: anything but distinct non-negative integers separated by commas (one line).
+    """
+    try:
+        seeds = tuple(int(part) for part in text.split(","))
+        check_seeds(seeds)
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: expected distinct non-negative integers separated by commas, "
+                         "e.g. 0,1,2") from None
+    return seeds
 
 
 def parse_set(items: list[str]) -> dict:
@@ -126,7 +166,9 @@ def parse_set(items: list[str]) -> dict:
         if not sep or key not in fields:
             raise ValueError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {sorted(fields)}")
         kind = type(getattr(Config(), key))
-        if kind is bool:
+        if kind is tuple:  # seeds
+            out[key] = parse_seeds(value)
+        elif kind is bool:
             if value.lower() not in ("true", "false", "1", "0"):
                 raise ValueError(f"--set {item!r}: {key} takes true or false")
             out[key] = value.lower() in ("true", "1")

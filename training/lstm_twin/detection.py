@@ -36,8 +36,10 @@ def detection_metrics(label: np.ndarray, alarm: np.ndarray) -> dict:
         alarm: (n,) bool, flagged samples.
 
     Returns:
-        ``{"accuracy", "precision", "recall", "f1", "tp", "fp", "fn", "tn", "n"}``; precision, recall and F1 are 0
-        when undefined (no alarm / no fault), following scikit-learn's ``zero_division=0``.
+        ``{"accuracy", "precision", "recall", "f1", "tp", "fp", "fn", "tn", "n"}``. A metric whose denominator is 0
+        is None (never a stand-in 0.0), its reason in ``"undefined"`` (``{metric: reason}``, only when one is):
+        precision with no alarm, recall with no fault sample, F1 = 2 tp / (2 tp + fp + fn) with neither, accuracy
+        with no sample.
     """
     label = np.asarray(label, dtype=bool)
     alarm = np.asarray(alarm, dtype=bool)
@@ -46,11 +48,30 @@ def detection_metrics(label: np.ndarray, alarm: np.ndarray) -> dict:
     fn = int(np.sum(label & ~alarm))
     tn = int(np.sum(~label & ~alarm))
     n = tp + fp + fn + tn
-    precision = tp / (tp + fp) if tp + fp else 0.0
-    recall = tp / (tp + fn) if tp + fn else 0.0
-    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
-    return {"accuracy": (tp + tn) / n if n else 0.0, "precision": precision, "recall": recall, "f1": f1,
-            "tp": tp, "fp": fp, "fn": fn, "tn": tn, "n": n}
+    out = {"accuracy": (tp + tn) / n if n else None, "precision": tp / (tp + fp) if tp + fp else None,
+           "recall": tp / (tp + fn) if tp + fn else None,
+           "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else None, "tp": tp, "fp": fp, "fn": fn, "tn": tn,
+           "n": n}
+    reasons = {"accuracy": "no sample", "precision": "no alarm", "recall": "no fault sample",
+               "f1": "no alarm and no fault sample"}
+    undefined = {k: why for k, why in reasons.items() if out[k] is None}
+    return {**out, "undefined": undefined} if undefined else out
+
+
+def mean_std(values: list[float | None]) -> dict:
+    """Mean and sample standard deviation (ddof = 1) of per-seed values, over those that are defined.
+
+    Args:
+        values: one value per seed, None where the metric is undefined for that seed.
+
+    Returns:
+        ``{"mean", "std", "n", "values"}``: ``n`` the defined values, ``mean`` None when there is none, ``std`` None
+        with fewer than two.
+    """
+    defined = np.array([v for v in values if v is not None], dtype=float)
+    return {"mean": float(defined.mean()) if defined.size else None,
+            "std": float(defined.std(ddof=1)) if defined.size > 1 else None, "n": int(defined.size),
+            "values": [None if v is None else float(v) for v in values]}
 
 
 def event_metrics(events: list[tuple[int, int]], alarm: np.ndarray, scored_from: int) -> dict:

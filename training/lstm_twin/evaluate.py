@@ -23,6 +23,8 @@ SENSOR_STEP_C = 1.0
 #: Sensor steps added to epsilon_max in the sensitivity rows (:func:`threshold_sensitivity`): the rule's value and one
 #: step above it. Reported beside the headline, never used to pick a threshold.
 SENSITIVITY_STEPS = (0, 1)
+#: The headline metrics of a detection mode, summarised over seeds (:func:`over_seeds`).
+HEADLINE_METRICS = ("accuracy", "precision", "recall", "f1", "event_recall")
 
 
 def residuals(model: nn.Module, runs: list[RunSeries], scaler: Standardiser, column: int, cfg: Config) -> dict:
@@ -129,9 +131,40 @@ def score(results: list[dict], dt: float, first: int) -> dict:
         for r in results:
             m = detection.detection_metrics(r["label"], r[mode]["alarm"])
             per_run.append({"run_index": r["run_index"], "f1": m["f1"], "precision": m["precision"],
-                            "recall": m["recall"], "n_fault_samples": m["tp"] + m["fn"], "n_alarms": m["tp"] + m["fp"]})
+                            "recall": m["recall"], "n_fault_samples": m["tp"] + m["fn"], "n_alarms": m["tp"] + m["fp"],
+                            **({"undefined": m["undefined"]} if "undefined" in m else {})})
         out[mode] = {"samples": samples, "events": events, "per_run": per_run,
                      "confusion_matrix": [[samples["tn"], samples["fp"]], [samples["fn"], samples["tp"]]]}
+    return out
+
+
+def headline_value(scores: dict, metric: str) -> tuple[float | None, str | None]:
+    """One metric of one mode's :func:`score` entry: (value, why it is undefined, or None)."""
+    if metric == "event_recall":
+        value = scores["events"]["event_recall"]
+        return value, None if value is not None else "no scored event"
+    return scores["samples"][metric], scores["samples"].get("undefined", {}).get(metric)
+
+
+def over_seeds(scores: list[dict]) -> dict:
+    """Mean and sample std over seeds of every mode's :data:`HEADLINE_METRICS`.
+
+    Args:
+        scores: per seed, the :func:`score` of that seed's twin (the same modes in each).
+
+    Returns:
+        ``{mode: {metric: detection.mean_std of the per-seed values}}``; a metric undefined for some seed (None in
+        its ``values``) carries ``"undefined"``, the reasons (e.g. ``"no alarm"``).
+    """
+    out = {}
+    for mode in scores[0]:
+        out[mode] = {}
+        for metric in HEADLINE_METRICS:
+            values, reasons = zip(*(headline_value(s[mode], metric) for s in scores), strict=True)
+            stats = detection.mean_std(list(values))
+            if any(reasons):
+                stats["undefined"] = ", ".join(sorted({r for r in reasons if r}))
+            out[mode][metric] = stats
     return out
 
 
@@ -176,6 +209,7 @@ def threshold_sensitivity(model: nn.Module, runs: list[RunSeries], scaler: Stand
         entry = {"added_steps": int(k), "epsilon": eps}
         for mode, _, _ in MODES:
             s = scores[mode]["samples"]
-            entry[mode] = {"f1": s["f1"], "precision": s["precision"], "recall": s["recall"], "fp": s["fp"]}
+            entry[mode] = {"f1": s["f1"], "precision": s["precision"], "recall": s["recall"], "fp": s["fp"],
+                           **({"undefined": s["undefined"]} if "undefined" in s else {})}
         out.append(entry)
     return out

@@ -102,8 +102,13 @@ def run_meta(cfg: Config) -> dict:
                                                                     **versions.git_state()}}
 
 
+def seed_dir(folder: Path, seed: int) -> Path:
+    """The folder of one seed's twin (checkpoint, training state, training figures) under an experiment's folder."""
+    return Path(folder) / f"seed_{seed}"
+
+
 def save_checkpoint(path: Path, model: nn.Module, cfg: Config, header: dict, scaler: Standardiser, column: int,
-                    info: dict, threshold: dict | None, data: str) -> None:
+                    info: dict, threshold: dict | None, data: str, seed: int) -> None:
     """Write a twin's weights with everything needed to use it again.
 
     Args:
@@ -116,6 +121,7 @@ def save_checkpoint(path: Path, model: nn.Module, cfg: Config, header: dict, sca
         info: training info of :func:`training.lstm_twin.train.train_twin`.
         threshold: epsilon_max record of ``rpu.threshold_from_residuals``, or None before it is set.
         data: the training dataset's folder (its manifest's shard hashes are stored).
+        seed: the seed it trained under.
     """
     manifest = load_manifest(Path(data))
     torch.save({
@@ -123,7 +129,7 @@ def save_checkpoint(path: Path, model: nn.Module, cfg: Config, header: dict, sca
         "model": {"n_inputs": len(header["inputs"]), "hidden": cfg.hidden, "layers": cfg.layers,
                   "dropout": cfg.dropout, "pred_len": cfg.pred_len, "target_column": model.target_column,
                   "relative_columns": model.relative_columns},
-        "config": asdict(cfg), "inputs": header["inputs"], "target": cfg.target, "target_column": column,
+        "config": asdict(cfg), "seed": seed, "inputs": header["inputs"], "target": cfg.target, "target_column": column,
         "scaler_mean": scaler.mean, "scaler_scale": scaler.scale, "scaler_fitted_on": scaler.fitted_on,
         "training": info, "threshold": threshold, "quick": cfg.quick,
         "dataset": {"path": data, "system": header["system"], "root_seed": manifest["root_seed"],
@@ -142,13 +148,25 @@ def load_checkpoint(path: Path) -> tuple[LSTMTwin, Standardiser, dict]:
                                list(ck["scaler_fitted_on"])), ck
 
 
-def load_sim_twin(out: Path, inputs: list[str], dataset: str) -> tuple[nn.Module, Standardiser, dict, Path]:
-    """The sim experiment's twin, to be evaluated (or fine-tuned) on another dataset.
+def sim_checkpoint(out: Path, seed: int) -> Path:
+    """The sim experiment's twin of one seed: ``<out>/sim/seed_<seed>/checkpoint.pt``."""
+    return seed_dir(Path(out) / "sim", seed) / "checkpoint.pt"
+
+
+def missing_sim_twins(out: Path, seeds: tuple[int, ...]) -> list[Path]:
+    """The sim checkpoints of ``seeds`` that are not there."""
+    return [p for p in (sim_checkpoint(out, s) for s in seeds) if not p.exists()]
+
+
+def load_sim_twin(out: Path, inputs: list[str], dataset: str,
+                  seed: int) -> tuple[nn.Module, Standardiser, dict, Path]:
+    """The sim experiment's twin of one seed, to be evaluated (or fine-tuned) on another dataset.
 
     Args:
-        out: the study's ``--out`` (the twin is ``<out>/sim/checkpoint.pt``; the caller checks it exists).
+        out: the study's ``--out`` (the twin is :func:`sim_checkpoint`; the caller checks it exists).
         inputs: the other dataset's input channels, which must be the twin's.
         dataset: that dataset's path, for the error message.
+        seed: the twin's seed.
 
     Returns:
         (model, its standardiser, the checkpoint dict, the checkpoint's path).
@@ -156,7 +174,7 @@ def load_sim_twin(out: Path, inputs: list[str], dataset: str) -> tuple[nn.Module
     Raises:
         ValueError: the checkpoint has no threshold yet, or was trained on other inputs.
     """
-    path = Path(out) / "sim" / "checkpoint.pt"
+    path = sim_checkpoint(out, seed)
     model, scaler, ck = load_checkpoint(path)
     if ck["threshold"] is None:
         raise ValueError(f"{path} has no threshold yet (run --experiment sim --from-checkpoint)")

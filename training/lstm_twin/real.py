@@ -1,27 +1,31 @@
 """The real-robot experiment: score the recordings whose motor-6 temperature carries labelled faults.
 
-(i) Twins trained on the real normal runs, K-fold cross-validated by run (never by sample): each fold's twin trains
-on the other folds, and early stopping and epsilon_max both come from the held-out normal fold. (ii) The sim twin
-(``<out>/sim/checkpoint.pt``, its weights and sim standardisation), with epsilon_max from the sim validation set and,
-in a second row, from the residuals of all real normal runs. (iii) The sim twin fine-tuned on each fold's real
-normal runs (its weights as the start, its standardisation kept), with the folds and held-out runs of (i).
+Per seed of ``Config.seeds``: (i) twins trained on the real normal runs, K-fold cross-validated by run (never by
+sample): each fold's twin trains on the other folds, and early stopping and epsilon_max both come from the held-out
+normal fold. (ii) The seed's sim twin (``<out>/sim/seed_<seed>/checkpoint.pt``, its weights and sim
+standardisation), with epsilon_max from the sim validation set and, in a second row, from the residuals of all real
+normal runs. (iii) The seed's sim twin fine-tuned on each fold's real normal runs (its weights as the start, its
+standardisation kept), with the folds and held-out runs of (i). The folds are the same for every seed; fold k of
+seed s trains under ``fold_seed(s, k)``. Each setting's per-run F1 (mean and std over the faulty runs) is kept per
+seed; its headline is the mean and sample std over seeds of those per-seed means (:func:`over_seeds`).
 """
 
 from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from training import pieces
-from training.lstm_twin import report
-from training.lstm_twin.config import LINEAR_RPU_REFERENCE, Config
+from training.lstm_twin import models, report
+from training.lstm_twin.config import DATA_SEED, LINEAR_RPU_REFERENCE, Config, fold_seed
 from training.lstm_twin.data import RunSeries, Standardiser, WindowSet, load_runs, target_column
+from training.lstm_twin.detection import mean_std
 from training.lstm_twin.evaluate import detect, floor_threshold, per_run_stats, score, threshold_of
-from training.lstm_twin.models import load_checkpoint, load_sim_twin, run_meta, save_checkpoint
+from training.lstm_twin.models import load_checkpoint, load_sim_twin, run_meta, save_checkpoint, seed_dir
 from training.lstm_twin.train import train_twin
 
 
@@ -62,8 +66,11 @@ def load_real(cfg: Config) -> RealData:
 
 
 def make_folds(normal: list[RunSeries], cfg: Config) -> list[list[int]]:
-    """min(cfg.folds, n) folds of the normal runs' indices, from a permutation seeded with ``cfg.seed``."""
-    order = np.random.default_rng(cfg.seed).permutation(len(normal))
+    """min(cfg.folds, n) folds of the normal runs' indices, from a permutation seeded with ``DATA_SEED``.
+
+    The folds are a split of the data, the same for every seed.
+    """
+    order = np.random.default_rng(DATA_SEED).permutation(len(normal))
     return [sorted(normal[i].run_index for i in part) for part in np.array_split(order, min(cfg.folds, len(normal)))]
 
 
@@ -78,104 +85,104 @@ def _setting(name: str, threshold_source: str, results: list[dict], thresholds: 
             "per_run_f1": {m: per_run_stats(sc[m]["per_run"]) for m in sc}}
 
 
-def fold_key(cfg: Config, k: int, finetune: bool) -> dict:
-    """The training-state key of fold ``k``: setting (i) keys on the real runs only, (iii) also on the simulated set.
+def fold_key(cfg: Config, k: int, finetune: bool, seed: int) -> dict:
+    """The training-state key of fold ``k`` of one seed: (i) keys on the real runs only, (iii) also on the sim set.
 
     A real-trained fold sees no simulated data, so a new simulated dataset leaves its training (and its saved
     state) valid; a fine-tune starts from the sim twin and is keyed on the simulated manifest too.
     """
-    key = cfg.piece_key("real")
+    key = cfg.piece_key("real", seed)
     if not finetune:
         key = {**key, "manifest_sha256": {"real": key["manifest_sha256"]["real"]}}
     return {**key, "fold": k, **({"finetune": True} if finetune else {})}
 
 
-def _fold(cfg: Config, data: RealData, k: int, held_out: list[int], rng: np.random.Generator, out: Path,
-          progress: bool, start: tuple[dict, Standardiser] | None = None) -> tuple[list[dict], dict, dict]:
-    """Fold k: train (or load) its twin, set epsilon_max on the held-out normal runs, detect on the faulty runs.
+def _fold(cfg: Config, data: RealData, k: int, held_out: list[int], out: Path, progress: bool, seed: int,
+          start: tuple[dict, Standardiser] | None = None) -> tuple[list[dict], dict, dict, float]:
+    """Fold k of one seed: train (or load) its twin, set epsilon_max on the held-out normal runs, detect on the faulty.
 
     Args:
-        cfg: configuration (the fold's seed is ``cfg.seed + k``).
+        cfg: configuration.
         data: the real dataset.
         k: fold number.
         held_out: run indices of the fold's held-out normal runs.
-        rng: the subsampling generator (quick mode), shared by the folds in order.
-        out: the experiment's folder (the fold's goes under it).
+        out: the experiment's folder (the fold's goes under ``seed_<seed>/``).
         progress: show tqdm bars.
+        seed: the seed (the fold's twin trains under ``fold_seed(seed, k)``).
         start: None to train from the seeded initial weights with the fold's own standardisation (setting (i)),
-            or (the sim twin's weights, its standardisation) to fine-tune from (setting (iii)).
+            or (the seed's sim twin's weights, its standardisation) to fine-tune from (setting (iii)).
 
     Returns:
-        (detection results on the faulty runs, threshold record, training info with the fold's runs).
+        (detection results on the faulty runs, threshold record, training info with the fold's runs, training
+        seconds of earlier sittings).
     """
     train_runs = [r for r in data.normal if r.run_index not in held_out]
     held = [r for r in data.normal if r.run_index in held_out]
-    fold_cfg = replace(cfg, seed=cfg.seed + k)
     name = f"fold_{k}" if start is None else f"finetune_fold_{k}"
-    fold_dir = out / name
-    fold_dir.mkdir(exist_ok=True)
+    fold_dir = seed_dir(out, seed) / name
+    fold_dir.mkdir(parents=True, exist_ok=True)
     device = pieces.resolve_device(cfg.device)
     if cfg.from_checkpoint and (fold_dir / "checkpoint.pt").exists():  # evaluate the fold's saved twin
         model, scaler, ck = load_checkpoint(fold_dir / "checkpoint.pt")
         model, info = model.to(device), ck["training"]
+        before = info["train_seconds"]
     else:
         scaler = Standardiser.fit(train_runs) if start is None else start[1]
+        rng = np.random.default_rng((DATA_SEED, k))  # quick mode: the fold's subsamples, the same for every seed
         train = WindowSet(train_runs, scaler, data.column, cfg, cfg.subsample_limit, rng).to(device)
         valid = WindowSet(held, scaler, data.column, cfg, cfg.subsample_limit, rng).to(device)
-        key = fold_key(cfg, k, finetune=start is not None)
-        model, info = train_twin(fold_cfg, train, valid, data.header["input_channels"], f"real {name}", progress,
-                                 state_path=fold_dir / pieces.STATE_FILE, resume=cfg.resume, key=key,
-                                 init=None if start is None else start[0])
+        model, info = train_twin(cfg, train, valid, data.header["input_channels"], f"real seed {seed} {name}",
+                                 progress, state_path=fold_dir / pieces.STATE_FILE, resume=cfg.resume,
+                                 key=fold_key(cfg, k, start is not None, seed),
+                                 init=None if start is None else start[0], seed=fold_seed(seed, k))
+        before = sum(info["history"]["seconds"][:info["resumed_from"]])
     threshold = threshold_of(model, held, scaler, data.column, cfg)
-    save_checkpoint(fold_dir / "checkpoint.pt", model, fold_cfg, data.header, scaler, data.column, info, threshold,
-                    cfg.real)
+    save_checkpoint(fold_dir / "checkpoint.pt", model, cfg, data.header, scaler, data.column, info, threshold,
+                    cfg.real, fold_seed(seed, k))
     info = {**info, "fold": k, "train_runs": [r.run_index for r in train_runs], "held_out_runs": held_out}
     report.loss_curves_png(info["history"], info["best_epoch"], fold_dir / "loss_curves.png",
-                           report.title(f"real twin, {name.replace('_', ' ')}", cfg.quick))
+                           report.title(f"real twin, seed {seed}, {name.replace('_', ' ')}", cfg.quick))
     threshold["floor"] = floor_threshold(held, data.column, cfg)  # the model-free floor, same held-out runs
     return detect(model, data.faulty, scaler, data.column, threshold["used"], cfg,
-                  threshold["floor"]["used"]), threshold, info
+                  threshold["floor"]["used"]), threshold, info, before
 
 
-def real_trained(cfg: Config, data: RealData, out: Path, progress: bool,
-                 start: tuple[dict, Standardiser] | None = None) -> tuple[dict, list[dict], float]:
-    """Setting (i): one twin per fold of the real normal runs; with ``start``, setting (iii).
+def real_trained(cfg: Config, data: RealData, out: Path, progress: bool, seed: int,
+                 start: tuple[dict, Standardiser] | None = None) -> tuple[dict, list[dict], float, float]:
+    """Setting (i) for one seed: one twin per fold of the real normal runs; with ``start``, setting (iii).
 
-    Setting (iii) is the sim twin fine-tuned per fold (the same folds and held-out runs for early stopping and
-    epsilon_max).
+    Setting (iii) is the seed's sim twin fine-tuned per fold (the same folds and held-out runs for early stopping
+    and epsilon_max).
 
     Returns:
-        (the setting, fold 0's detection results, fold 0's epsilon_max in degC) for the figures.
+        (the setting, fold 0's detection results, fold 0's epsilon_max in degC) for the figures, and the folds'
+        training seconds of earlier sittings.
     """
     folds = make_folds(data.normal, cfg)
-    rng = np.random.default_rng(cfg.seed)  # one generator for every fold's subsamples, in fold order (quick mode)
-    results, thresholds, infos = [], [], []
+    results, thresholds, infos, earlier = [], [], [], 0.0
     for k, held_out in enumerate(folds):
-        fold_results, threshold, info = _fold(cfg, data, k, held_out, rng, out, progress, start)
+        fold_results, threshold, info, before = _fold(cfg, data, k, held_out, out, progress, seed, start)
         results += fold_results
         thresholds.append(threshold)
         infos.append(info)
+        earlier += before
     cv = f"held-out normal fold ({len(folds)}-fold CV by run)"
     name, source = (("(i) trained on real normal runs", cv) if start is None else
                     ("(iii) simulated, then fine-tuned on real normal runs", f"fine-tuned: {cv}"))
     setting = _setting(name, source, results, thresholds, data.header["dt"], cfg.span - 1,
                        {"folds": folds, "training": infos})
-    return setting, results[: len(data.faulty)], thresholds[0]["used"]
+    return setting, results[: len(data.faulty)], thresholds[0]["used"], earlier
 
 
-def sim_trained(cfg: Config, data: RealData) -> tuple[list[dict], list[dict] | None, str | None]:
-    """Setting (ii): the sim twin on the real faulty runs, epsilon_max from sim validation, then from real normal.
+def sim_trained(cfg: Config, data: RealData, seed: int) -> tuple[list[dict], list[dict]]:
+    """Setting (ii) for one seed: its sim twin on the real faulty runs, epsilon_max from sim validation, then real.
+
+    The second row takes epsilon_max from the residuals of all real normal runs.
 
     Returns:
-        (settings (none when the sim checkpoint is missing), detection results with the sim threshold or None,
-        why (ii) was skipped or None).
+        (the two settings, the detection results with the sim threshold).
     """
-    sim_ck = Path(cfg.out) / "sim" / "checkpoint.pt"
-    if not sim_ck.exists():
-        skipped = f"{sim_ck} not found: run --experiment sim first"
-        print(f"note: setting (ii) skipped, {skipped}", file=sys.stderr)
-        return [], None, skipped
-    model, scaler, ck, _ = load_sim_twin(Path(cfg.out), data.header["inputs"], cfg.real)
+    model, scaler, ck, sim_ck = load_sim_twin(Path(cfg.out), data.header["inputs"], cfg.real, seed)
     model = model.to(pieces.resolve_device(cfg.device))
     dt, first, name = data.header["dt"], cfg.span - 1, "(ii) trained on simulated data"
     extra = {"sim_checkpoint": str(sim_ck), "sim_quick": ck["quick"]}
@@ -185,50 +192,102 @@ def sim_trained(cfg: Config, data: RealData) -> tuple[list[dict], list[dict] | N
     settings.append(_setting(name, "real normal runs (all)",
                              detect(model, data.faulty, scaler, data.column, th_real["used"], cfg), [th_real], dt,
                              first, extra))
-    return settings, sim_results, None
+    return settings, sim_results
+
+
+def over_seeds(per_seed: list[dict]) -> list[dict]:
+    """Each setting's headline over seeds: mean and sample std of the per-seed values, per detection mode.
+
+    Args:
+        per_seed: ``{"seed", "settings"}`` per seed, the same settings in the same order.
+
+    Returns:
+        Per setting: ``name``, ``threshold_source`` and, per mode, ``per_run_f1`` (over the seeds' per-run F1
+        means), ``event_recall``, ``pooled_f1``, ``pooled_precision`` and ``pooled_recall``
+        (``detection.mean_std``).
+    """
+    out = []
+    for k, s in enumerate(per_seed[0]["settings"]):
+        rows = [p["settings"][k] for p in per_seed]
+        entry = {"name": s["name"], "threshold_source": s["threshold_source"]}
+        for key, value in (("per_run_f1", lambda r, m: r["per_run_f1"][m]["f1_mean"]),
+                           ("event_recall", lambda r, m: r["pooled"][m]["events"]["event_recall"]),
+                           ("pooled_f1", lambda r, m: r["pooled"][m]["samples"]["f1"]),
+                           ("pooled_precision", lambda r, m: r["pooled"][m]["samples"]["precision"]),
+                           ("pooled_recall", lambda r, m: r["pooled"][m]["samples"]["recall"])):
+            entry[key] = {m: mean_std([value(r, m) for r in rows]) for m in s["pooled"]}
+        out.append(entry)
+    return out
 
 
 def run_real(cfg: Config, progress: bool = True) -> dict:
-    """Real-robot experiment: (i) real-trained twins, K-fold by run; (ii) the sim twin; (iii) it fine-tuned.
+    """Real-robot experiment per seed: (i) real-trained twins, K-fold by run; (ii) the sim twin; (iii) it fine-tuned.
 
-    (iii) runs with ``cfg.finetune`` when the sim checkpoint exists.
+    (ii) and (iii) need every seed's sim checkpoint (else both are skipped with a note); (iii) runs with
+    ``cfg.finetune``.
 
     Args:
-        cfg: configuration (``cfg.real`` is the real dataset; (ii) reads ``<out>/sim/checkpoint.pt``).
+        cfg: configuration (``cfg.real`` is the real dataset; (ii) reads ``<out>/sim/seed_<seed>/checkpoint.pt``).
         progress: show tqdm bars.
 
     Returns:
-        The metrics also written to ``<out>/real/metrics.json`` (figures and fold checkpoints beside it).
+        The metrics also written to ``<out>/real/metrics.json`` (figures and each seed's fold checkpoints beside it).
     """
     out = Path(cfg.out) / "real"
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     data = load_real(cfg)
-    first_setting, fold0, threshold0 = real_trained(cfg, data, out, progress)
-    sim_settings, sim_results, skipped = sim_trained(cfg, data)
-    settings = [first_setting, *sim_settings]
-    if cfg.finetune and not skipped:
-        sim_model, sim_scaler, _, _ = load_sim_twin(Path(cfg.out), data.header["inputs"], cfg.real)
-        settings.append(real_trained(cfg, data, out, progress, (sim_model.state_dict(), sim_scaler))[0])
+    missing = models.missing_sim_twins(Path(cfg.out), cfg.seeds)
+    skipped = f"{', '.join(map(str, missing))} not found: run --experiment sim first" if missing else None
+    if skipped:
+        print(f"note: settings (ii) and (iii) skipped, {skipped}", file=sys.stderr)
+    per_seed, figures, earlier = [], None, 0.0
+    for seed in cfg.seeds:
+        first_setting, fold0, threshold0, before = real_trained(cfg, data, out, progress, seed)
+        settings, sim_results = [first_setting], None
+        earlier += before
+        if not skipped:
+            sim_settings, sim_results = sim_trained(cfg, data, seed)
+            settings += sim_settings
+        if cfg.finetune and not skipped:
+            sim_model, sim_scaler, _, _ = load_sim_twin(Path(cfg.out), data.header["inputs"], cfg.real, seed)
+            finetuned, _, _, before = real_trained(cfg, data, out, progress, seed,
+                                                   (sim_model.state_dict(), sim_scaler))
+            settings.append(finetuned)
+            earlier += before
+        per_seed.append({"seed": seed, "settings": settings})
+        figures = figures or (fold0, sim_results, threshold0)
+        _print_settings(f"real seed {seed}", cfg, settings)
     metrics = {
         **run_meta(cfg), "experiment": "real", "inputs": data.header["inputs"], "target": cfg.target,
+        "seeds": list(cfg.seeds),
         "standardisation": "(i) per fold, training folds' normal runs only; (ii) the sim training set's",
         "runs": {"normal": [r.run_index for r in data.normal], "motor6_fault": [r.run_index for r in data.faulty],
                  "too_short": data.too_short},
-        "n_folds": len(first_setting["folds"]), "settings": settings, "sim_model_skipped": skipped,
+        "folds": first_setting["folds"], "n_folds": len(first_setting["folds"]), "per_seed": per_seed,
+        "over_seeds": over_seeds(per_seed), "sim_model_skipped": skipped,
         "linear_rpu_reference": LINEAR_RPU_REFERENCE,
         "dataset": {"path": cfg.real, "system": data.header["system"], "n_runs": data.n_usable + len(data.too_short),
                     "dt": data.header["dt"]},
     }
-    report.real_figures(out, metrics, fold0, sim_results, threshold0, data.header["dt"], cfg.quick)
-    folds = [i for s in settings if "training" in s for i in s["training"]]  # earlier sittings' epochs count
-    earlier = sum(sum(i["history"]["seconds"][:i.get("resumed_from", 0)]) for i in folds)
+    report.real_figures(out, metrics, *figures, data.header["dt"], cfg.quick)
     metrics.update(piece=cfg.piece_key("real"), device=pieces.device_record(pieces.resolve_device(cfg.device)),
-                   wall_s=earlier + time.perf_counter() - started)
+                   wall_s=earlier + time.perf_counter() - started)  # every sitting's training, this one's rest
     pieces.write_json(out / "metrics.json", metrics)  # last: its presence marks the piece finished
-    for s in settings:
+    for s in metrics["over_seeds"]:
         f = s["per_run_f1"]["rpu_paper"]
         print(f"real{' [quick]' if cfg.quick else ''} {s['name']} (epsilon from {s['threshold_source']}): per-run F1 "
-              f"with RPU {f['f1_mean']:.3f} +- {f['f1_std']:.3f}, "
-              f"pooled F1 {s['pooled']['rpu_paper']['samples']['f1']:.3f}")
+              f"with RPU over seeds {list(cfg.seeds)}: {_num(f['mean'])} +- {_num(f['std'])}")
     return metrics
+
+
+def _num(value: float | None) -> str:
+    return "undefined" if value is None else f"{value:.3f}"
+
+
+def _print_settings(label: str, cfg: Config, settings: list[dict]) -> None:
+    for s in settings:
+        f = s["per_run_f1"]["rpu_paper"]
+        print(f"{label}{' [quick]' if cfg.quick else ''} {s['name']} (epsilon from {s['threshold_source']}): per-run "
+              f"F1 with RPU {_num(f['f1_mean'])} +- {_num(f['f1_std'])}, pooled F1 "
+              f"{_num(s['pooled']['rpu_paper']['samples']['f1'])}")

@@ -1,9 +1,16 @@
 """The LSTM twin as a study (``training.studies``): its pieces, summary rows and report section.
 
-Four pieces, one per ``--experiment`` (sim, sim_stall, real_eq1, real). Rows: the sample F1 and event recall of each
+Four pieces, one per ``--experiment`` (sim, sim_stall, real_eq1, real), each training and scoring every seed of
+``Config.seeds`` (0, 1, 2 by default; the seeds are in its piece key). Rows: the sample F1 and event recall of each
 detection mode of the simulated experiments (accuracy, precision and recall too for the paper's RPU, its section 5
 figures beside the experiments scored the paper's way), and per-run F1 and pooled event recall of every real-robot
 setting, with the public linear-regression RPU baseline as a reference row.
+
+In every row ``ours`` is the mean over seeds and ``ours_std`` the sample std (ddof 1) over seeds (None for one
+seed). A real_motor6 per-run F1 row is the mean over seeds of each seed's per-run F1 mean (over the faulty runs,
+and folds for the real-trained twins) and its std over seeds; the spread over runs of each seed lives in the
+metrics file (``per_seed[].settings[].per_run_f1``). A metric undefined for every seed (precision with no alarm)
+has ``ours`` None. A metrics file written before the seeds (one seed, no ``per_seed``) reads as one seed.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from training import summary
+from training.lstm_twin import evaluate, real
 from training.lstm_twin.config import EXPERIMENTS, LINEAR_RPU_REFERENCE, PAPER_RPU
 from training.studies import Piece, Study, read_json
 
@@ -44,39 +52,40 @@ def _settings(m: dict) -> str:
 
 
 def _sim_rows(m: dict | None, experiment: str) -> list[dict[str, Any]]:
+    over = None if m is None else m.get("over_seeds") or evaluate.over_seeds([m["detection"]])
     rows = []
     for mode in MODES:
         for metric in ("f1", "event_recall", *(("accuracy", "precision", "recall") if mode == "rpu_paper" else ())):
             paper = PAPER_RPU.get(metric) if (experiment in PAPER_PROTOCOL and mode == "rpu_paper") else None
-            det = None if m is None else _mode(m.get("detection", {}), mode)
-            if det is None:
+            stats = None if over is None else _mode(over, mode)
+            if stats is None:
                 rows.append(summary.row(NAME, experiment, mode, metric, paper=paper))
                 continue
-            value = det["events"]["event_recall"] if metric == "event_recall" else det["samples"][metric]
-            rows.append(summary.row(NAME, experiment, mode, metric, value, None, paper, _settings(m),
-                                    summary.device_text(m.get("device")), m.get("wall_s")))
+            rows.append(summary.row(NAME, experiment, mode, metric, stats[metric]["mean"], stats[metric]["std"], paper,
+                                    _settings(m), summary.device_text(m.get("device")), m.get("wall_s")))
     return rows
 
 
 def _real_rows(m: dict | None) -> list[dict[str, Any]]:
-    """Per-run F1 (mean, std over the faulty runs) and pooled event recall of each real setting and mode."""
+    """Per-run F1 and pooled event recall of each real setting and mode: mean and std over seeds."""
     rows, settings = [], {}
-    for s in (m or {}).get("settings", []):
+    over = [] if m is None else m.get("over_seeds") or real.over_seeds([{"settings": m["settings"]}])
+    for s in over:
         source = next((v for k, v in REAL_SOURCES.items() if s["threshold_source"].startswith(k)), None)
         if source is not None:
             settings[source] = s
     for source in REAL_SOURCES.values():
         for mode in MODES if source == "real_trained" else MODES[:-1]:
             s = settings.get(source)
-            f1 = None if s is None else s["per_run_f1"].get(mode, s["per_run_f1"].get(LEGACY_MODES.get(mode, "")))
-            pooled = None if s is None else _mode(s["pooled"], mode)
+            f1 = None if s is None else _mode(s["per_run_f1"], mode)
+            recall = None if s is None else _mode(s["event_recall"], mode)
             common = {"settings": _settings(m), "device": summary.device_text(m.get("device")),
                       "wall_s": m.get("wall_s")} if m else {}
             rows.append(summary.row(NAME, "real_motor6", f"{mode}_{source}", "f1", None if f1 is None else
-                                    f1["f1_mean"], None if f1 is None else f1["f1_std"], None, **common))
+                                    f1["mean"], None if f1 is None else f1["std"], None, **common))
             rows.append(summary.row(NAME, "real_motor6", f"{mode}_{source}", "event_recall",
-                                    None if pooled is None else pooled["events"]["event_recall"], None, None,
-                                    **common))
+                                    None if recall is None else recall["mean"],
+                                    None if recall is None else recall["std"], None, **common))
     return rows
 
 

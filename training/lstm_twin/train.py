@@ -47,11 +47,12 @@ def _train_epoch(model: nn.Module, optimiser: torch.optim.Optimizer, train: Wind
 
 def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, inputs: list[dict], name: str, progress: bool = True,
                on_best: Callable[[nn.Module, dict], None] | None = None, state_path: Path | None = None,
-               resume: bool = False, key: dict | None = None, init: dict | None = None) -> tuple[LSTMTwin, dict]:
-    """Train with Adam/MSE and early stopping on the validation loss; the best weights are restored.
+               resume: bool = False, key: dict | None = None, init: dict | None = None,
+               seed: int | None = None) -> tuple[LSTMTwin, dict]:
+    """Train one twin with Adam/MSE and early stopping on the validation loss; the best weights are restored.
 
-    Seeding: ``torch.manual_seed(cfg.seed)`` before the model is built (initial weights, dropout) and a
-    ``torch.Generator`` seeded with ``cfg.seed`` for the per-epoch shuffles. The model lives on the windows' device.
+    Seeding: ``torch.manual_seed(seed)`` before the model is built (initial weights, dropout) and a
+    ``torch.Generator`` seeded with ``seed`` for the per-epoch shuffles. The model lives on the windows' device.
 
     Args:
         cfg: configuration (sizes, optimiser, epochs, patience, seed).
@@ -66,17 +67,19 @@ def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, inputs: list[dic
         resume: continue from ``state_path`` when it holds ``key``'s state.
         key: the piece key of this training.
         init: a state dict to start from instead of the seeded initial weights (fine-tuning; same sizes).
+        seed: the twin's seed (None: the first of ``cfg.seeds``).
 
     Returns:
-        (model, training info: history of standardised MSE per epoch, best epoch, epochs run, seconds).
+        (model, training info: seed, history of standardised MSE per epoch, best epoch, epochs run, seconds).
     """
-    torch.manual_seed(cfg.seed)
+    seed = cfg.seeds[0] if seed is None else seed
+    torch.manual_seed(seed)
     device = train.x.device
     model = make_model(cfg, inputs).to(device)
     if init is not None:
         model.load_state_dict(init)
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, fused=True)
-    shuffle = torch.Generator().manual_seed(cfg.seed)
+    shuffle = torch.Generator().manual_seed(seed)
     n = len(train)
 
     def epoch(k: int) -> dict[str, float]:
@@ -84,9 +87,10 @@ def train_twin(cfg: Config, train: WindowSet, valid: WindowSet, inputs: list[dic
         return {"train_loss": _train_epoch(model, optimiser, train, order, f"{name} epoch {k}", progress) / max(1, n)}
 
     def info_of(result: pieces.FitResult) -> dict:
-        return {"history": result.history, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
-                "stopped_early": result.stopped_early, "train_seconds": result.train_seconds,
-                "resumed_from": result.resumed_from, "train_windows": n, "valid_windows": len(valid)}
+        return {"seed": seed, "history": result.history, "best_epoch": result.best_epoch,
+                "epochs_run": result.epochs_run, "stopped_early": result.stopped_early,
+                "train_seconds": result.train_seconds, "resumed_from": result.resumed_from, "train_windows": n,
+                "valid_windows": len(valid)}
 
     result = pieces.fit(model, optimiser, epoch, lambda: {"valid_loss": mean_loss(model, valid)},
                         max_epochs=cfg.max_epochs, patience=cfg.patience, generators={"shuffle": shuffle},
