@@ -1,0 +1,531 @@
+"""Seed-grouped training: G independent models ("members", one per seed) stacked on a leading member axis.
+
+Every layer here holds the parameters of G ordinary layers stacked on a first axis of size G and takes inputs
+``(G, B, ...)`` (batch-first, member axis first): member g's output depends only on member g's input and weights,
+so one op does the work of G and the per-op overhead (Python, dispatch, autograd) is paid once for G models.
+``from_modules`` stacks G ordinary layers (a member's initialisation is exactly the ordinary layer's) and
+``member(g)`` gives an ordinary layer holding member g's weights (checkpoints, inference, efficiency measures).
+
+:func:`fit_group` trains such a model like ``training.pieces.fit`` with per-member early stopping. The loss to
+backpropagate is the sum over members of each member's own mean loss: member g's gradient is then exactly its own
+loss's gradient, and Adam (elementwise) keeps the members independent, so a group of seeds [0, 1, 2] ends with the
+weights, up to floating-point order, of three groups of one seed each. Gradient clipping, where a study clips,
+must be per member.
+
+Pooling, ReLU or a mean act on ``(G, B, ...)`` directly (reshape to ``(G * B, ...)`` where a torch op needs it).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from torch.nn import functional as F  # noqa: N812 (torch's own alias)
+
+from training import pieces
+from training.pieces import FitResult
+
+__all__ = ["GroupedBatchNorm1d", "GroupedConv1d", "GroupedDropout", "GroupedGRU", "GroupedLSTM", "GroupedLinear",
+           "fit_group", "member_state"]
+
+
+def _stack(tensors: Sequence[torch.Tensor]) -> nn.Parameter:
+    return nn.Parameter(torch.stack([t.detach() for t in tensors]).clone())
+
+
+def _same(modules: Sequence[nn.Module], *names: str) -> None:
+    """Raise ValueError unless every module has the same value of every attribute in ``names``."""
+    if not modules:
+        raise ValueError("from_modules needs at least one module")
+    for name in names:
+        values = {repr(getattr(m, name)) for m in modules}
+        if len(values) > 1:
+            raise ValueError(f"from_modules: the modules differ in {name} ({', '.join(sorted(values))})")
+
+
+# ------------------------------------------------------------------------------------------------ linear
+
+
+class GroupedLinear(nn.Module):
+    """G ``nn.Linear(in_features, out_features)``: weight (G, out, in), bias (G, out).
+
+    Input (G, B, ..., in) -> (G, B, ..., out), one batched matmul.
+    """
+
+    def __init__(self, in_features: int, out_features: int, groups: int, bias: bool = True):
+        super().__init__()
+        self.in_features, self.out_features, self.groups = in_features, out_features, groups
+        self.weight = nn.Parameter(torch.empty(groups, out_features, in_features))
+        self.bias = nn.Parameter(torch.empty(groups, out_features)) if bias else None
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Each member initialised as ``nn.Linear.reset_parameters`` does, member after member."""
+        with torch.no_grad():
+            for g in range(self.groups):
+                nn.init.kaiming_uniform_(self.weight[g], a=math.sqrt(5))
+                if self.bias is not None:
+                    bound = 1 / math.sqrt(self.in_features) if self.in_features > 0 else 0.0
+                    nn.init.uniform_(self.bias[g], -bound, bound)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(G, B, ..., in) -> (G, B, ..., out)."""
+        flat = x.reshape(self.groups, -1, self.in_features)
+        w = self.weight.transpose(1, 2)
+        y = torch.bmm(flat, w) if self.bias is None else torch.baddbmm(self.bias.unsqueeze(1), flat, w)
+        return y.view(*x.shape[:-1], self.out_features)
+
+    @classmethod
+    def from_modules(cls, modules: Sequence[nn.Linear]) -> GroupedLinear:
+        """G ordinary linear layers stacked (their weights copied)."""
+        _same(modules, "in_features", "out_features")
+        has_bias = modules[0].bias is not None
+        if any((m.bias is not None) != has_bias for m in modules):
+            raise ValueError("from_modules: the modules differ in bias")
+        layer = cls(modules[0].in_features, modules[0].out_features, len(modules), has_bias)
+        layer.weight = _stack([m.weight for m in modules])
+        if has_bias:
+            layer.bias = _stack([m.bias for m in modules])
+        return layer.to(modules[0].weight.device)
+
+    def member(self, g: int) -> nn.Linear:
+        """An ordinary ``nn.Linear`` holding member g's weights (a copy)."""
+        layer = nn.Linear(self.in_features, self.out_features, bias=self.bias is not None,
+                          device=self.weight.device)
+        layer.load_state_dict(member_state(self, g))
+        return layer
+
+    def extra_repr(self) -> str:
+        """The sizes shown by ``repr``."""
+        return f"{self.in_features}, {self.out_features}, groups={self.groups}, bias={self.bias is not None}"
+
+
+# --------------------------------------------------------------------------------------------- recurrent
+
+
+class _GroupedRecurrent(nn.Module):
+    """Shared parts of GroupedGRU and GroupedLSTM: parameters in PyTorch's gate order, stacking, members."""
+
+    n_gates = 0
+    ordinary: type[nn.RNNBase] = nn.RNNBase
+
+    def __init__(self, input_size: int, hidden_size: int, groups: int):
+        super().__init__()
+        self.input_size, self.hidden_size, self.groups = input_size, hidden_size, groups
+        width = self.n_gates * hidden_size
+        self.weight_ih = nn.Parameter(torch.empty(groups, width, input_size))
+        self.weight_hh = nn.Parameter(torch.empty(groups, width, hidden_size))
+        self.bias_ih = nn.Parameter(torch.empty(groups, width))
+        self.bias_hh = nn.Parameter(torch.empty(groups, width))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Each member initialised as ``nn.GRU`` / ``nn.LSTM`` does (uniform +-1/sqrt(hidden)), member after member."""
+        bound = 1.0 / math.sqrt(self.hidden_size) if self.hidden_size > 0 else 0.0
+        with torch.no_grad():
+            for g in range(self.groups):
+                for p in (self.weight_ih, self.weight_hh, self.bias_ih, self.bias_hh):
+                    nn.init.uniform_(p[g], -bound, bound)
+
+    @classmethod
+    def from_modules(cls, modules: Sequence[nn.RNNBase]) -> _GroupedRecurrent:
+        """G ordinary one-layer, unidirectional recurrent layers with biases, stacked (their weights copied)."""
+        _same(modules, "input_size", "hidden_size")
+        for m in modules:
+            if not isinstance(m, cls.ordinary) or m.num_layers != 1 or m.bidirectional or not m.bias or m.proj_size:
+                raise ValueError(f"from_modules: {cls.__name__} stacks one-layer, unidirectional "
+                                 f"{cls.ordinary.__name__} layers with biases and no projection, not {m}")
+        layer = cls(modules[0].input_size, modules[0].hidden_size, len(modules))
+        for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
+            setattr(layer, name, _stack([getattr(m, f"{name}_l0") for m in modules]))
+        return layer.to(modules[0].weight_ih_l0.device)
+
+    def member(self, g: int) -> nn.RNNBase:
+        """An ordinary batch-first layer (``nn.GRU`` / ``nn.LSTM``) holding member g's weights (a copy)."""
+        layer = self.ordinary(self.input_size, self.hidden_size, batch_first=True, device=self.weight_ih.device)
+        layer.load_state_dict({f"{k}_l0": v for k, v in member_state(self, g).items()})
+        return layer
+
+    def _input_gates(self, x: torch.Tensor) -> torch.Tensor:
+        """The input projection of the whole sequence, one batched matmul: (G, B, T, in) -> (G, B, T, gates)."""
+        g, b, t, _ = x.shape
+        flat = x.reshape(g, b * t, self.input_size)
+        return torch.baddbmm(self.bias_ih.unsqueeze(1), flat, self.weight_ih.transpose(1, 2)).view(g, b, t, -1)
+
+    def extra_repr(self) -> str:
+        """The sizes shown by ``repr``."""
+        return f"{self.input_size}, {self.hidden_size}, groups={self.groups}"
+
+
+class GroupedGRU(_GroupedRecurrent):
+    """G one-layer ``nn.GRU(input_size, hidden_size, batch_first=True)``.
+
+    Parameters ``weight_ih`` (G, 3h, in), ``weight_hh`` (G, 3h, h), ``bias_ih`` and ``bias_hh`` (G, 3h), gates in
+    PyTorch's order (reset, update, new): member g's slices are an ``nn.GRU`` layer's ``*_l0`` parameters.
+    Input (G, B, T, in) -> (y (G, B, T, h), None); the initial state is zero.
+    """
+
+    n_gates = 3
+    ordinary = nn.GRU
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
+        """(G, B, T, in) -> (outputs of every step (G, B, T, h), None)."""
+        gi = self._input_gates(x)
+        h = x.new_zeros(self.groups, x.shape[1], self.hidden_size)
+        w = self.weight_hh.transpose(1, 2)
+        bias = self.bias_hh.unsqueeze(1)
+        n_h = self.hidden_size
+        outputs = []
+        for t in range(x.shape[2]):
+            gh = torch.baddbmm(bias, h, w)
+            rz = torch.sigmoid(gi[:, :, t, :2 * n_h] + gh[..., :2 * n_h])
+            r, z = rz[..., :n_h], rz[..., n_h:]
+            n = torch.tanh(gi[:, :, t, 2 * n_h:] + r * gh[..., 2 * n_h:])
+            h = n + z * (h - n)
+            outputs.append(h)
+        return torch.stack(outputs, dim=2), None
+
+
+class GroupedLSTM(_GroupedRecurrent):
+    """G one-layer ``nn.LSTM(input_size, hidden_size, batch_first=True)``.
+
+    Parameters ``weight_ih`` (G, 4h, in), ``weight_hh`` (G, 4h, h), ``bias_ih`` and ``bias_hh`` (G, 4h), gates in
+    PyTorch's order (input, forget, cell, output): member g's slices are an ``nn.LSTM`` layer's ``*_l0`` parameters.
+    Input (G, B, T, in) -> (y (G, B, T, h), None); the initial states are zero.
+    """
+
+    n_gates = 4
+    ordinary = nn.LSTM
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
+        """(G, B, T, in) -> (outputs of every step (G, B, T, h), None)."""
+        gi = self._input_gates(x)
+        h = x.new_zeros(self.groups, x.shape[1], self.hidden_size)
+        c = h
+        w = self.weight_hh.transpose(1, 2)
+        n_h = self.hidden_size
+        outputs = []
+        for t in range(x.shape[2]):
+            gates = torch.baddbmm(gi[:, :, t], h, w) + self.bias_hh.unsqueeze(1)
+            ifo = torch.sigmoid(torch.cat((gates[..., :2 * n_h], gates[..., 3 * n_h:]), dim=-1))
+            i, f, o = ifo[..., :n_h], ifo[..., n_h:2 * n_h], ifo[..., 2 * n_h:]
+            c = f * c + i * torch.tanh(gates[..., 2 * n_h:3 * n_h])
+            h = o * torch.tanh(c)
+            outputs.append(h)
+        return torch.stack(outputs, dim=2), None
+
+
+# ---------------------------------------------------------------------------------------------- conv / bn
+
+
+class GroupedConv1d(nn.Module):
+    """G ``nn.Conv1d(in_channels, out_channels, kernel_size, stride, padding, bias=bias)``.
+
+    Weight (G, out, in, kernel), bias (G, out). Input (G, B, C, L) -> (G, B, C', L'): one convolution with
+    ``groups=G`` over the members' channels side by side (a grouped convolution is G independent ones).
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1,
+                 padding: int | str = 0, bias: bool = True, groups: int = 1):
+        super().__init__()
+        self.in_channels, self.out_channels, self.kernel_size = in_channels, out_channels, kernel_size
+        self.stride, self.padding, self.groups = stride, padding, groups
+        self.weight = nn.Parameter(torch.empty(groups, out_channels, in_channels, kernel_size))
+        self.bias = nn.Parameter(torch.empty(groups, out_channels)) if bias else None
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Each member initialised as ``nn.Conv1d.reset_parameters`` does, member after member."""
+        fan_in = self.in_channels * self.kernel_size
+        with torch.no_grad():
+            for g in range(self.groups):
+                nn.init.kaiming_uniform_(self.weight[g], a=math.sqrt(5))
+                if self.bias is not None and fan_in:
+                    nn.init.uniform_(self.bias[g], -1 / math.sqrt(fan_in), 1 / math.sqrt(fan_in))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(G, B, C, L) -> (G, B, C', L')."""
+        g, b, c, length = x.shape
+        side = x.transpose(0, 1).reshape(b, g * c, length)
+        weight = self.weight.reshape(g * self.out_channels, self.in_channels, self.kernel_size)
+        bias = None if self.bias is None else self.bias.reshape(-1)
+        y = F.conv1d(side, weight, bias, self.stride, self.padding, 1, g)
+        return y.view(b, g, self.out_channels, -1).transpose(0, 1)
+
+    @classmethod
+    def from_modules(cls, modules: Sequence[nn.Conv1d]) -> GroupedConv1d:
+        """G ordinary ``nn.Conv1d`` (zero padding mode, no dilation, no channel groups) stacked (weights copied)."""
+        _same(modules, "in_channels", "out_channels", "kernel_size", "stride", "padding")
+        first = modules[0]
+        has_bias = first.bias is not None
+        for m in modules:
+            if m.dilation != (1,) or m.groups != 1 or m.padding_mode != "zeros" or (m.bias is not None) != has_bias:
+                raise ValueError(f"from_modules: GroupedConv1d stacks equal Conv1d layers with zero padding, no "
+                                 f"dilation and no channel groups, not {m}")
+        padding = first.padding if isinstance(first.padding, str) else first.padding[0]
+        layer = cls(first.in_channels, first.out_channels, first.kernel_size[0], first.stride[0], padding,
+                    has_bias, len(modules))
+        layer.weight = _stack([m.weight for m in modules])
+        if has_bias:
+            layer.bias = _stack([m.bias for m in modules])
+        return layer.to(first.weight.device)
+
+    def member(self, g: int) -> nn.Conv1d:
+        """An ordinary ``nn.Conv1d`` holding member g's weights (a copy)."""
+        layer = nn.Conv1d(self.in_channels, self.out_channels, self.kernel_size, self.stride, self.padding,
+                          bias=self.bias is not None, device=self.weight.device)
+        layer.load_state_dict(member_state(self, g))
+        return layer
+
+    def extra_repr(self) -> str:
+        """The sizes shown by ``repr``."""
+        return (f"{self.in_channels}, {self.out_channels}, kernel_size={self.kernel_size}, stride={self.stride}, "
+                f"padding={self.padding}, bias={self.bias is not None}, groups={self.groups}")
+
+
+class GroupedBatchNorm1d(nn.Module):
+    """G ``nn.BatchNorm1d(num_features, eps, momentum)``: per-member batch statistics and running statistics.
+
+    Input (G, B, C, L) or (G, B, C). Parameters ``weight``, ``bias`` and buffers ``running_mean``, ``running_var``
+    (G, C), ``num_batches_tracked`` (G,). One ``batch_norm`` over the members' channels side by side.
+    """
+
+    def __init__(self, num_features: int, groups: int, eps: float = 1e-5, momentum: float | None = 0.1,
+                 affine: bool = True, track_running_stats: bool = True):
+        super().__init__()
+        self.num_features, self.groups, self.eps, self.momentum = num_features, groups, eps, momentum
+        self.affine, self.track_running_stats = affine, track_running_stats
+        self.weight = nn.Parameter(torch.ones(groups, num_features)) if affine else None
+        self.bias = nn.Parameter(torch.zeros(groups, num_features)) if affine else None
+        if track_running_stats:
+            self.register_buffer("running_mean", torch.zeros(groups, num_features))
+            self.register_buffer("running_var", torch.ones(groups, num_features))
+            self.register_buffer("num_batches_tracked", torch.zeros(groups, dtype=torch.long))
+        else:
+            self.running_mean = self.running_var = self.num_batches_tracked = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(G, B, C, L) or (G, B, C) -> the same shape, each member normalised with its own statistics."""
+        if x.dim() not in (3, 4):
+            raise ValueError(f"GroupedBatchNorm1d expects (G, B, C) or (G, B, C, L), got {tuple(x.shape)}")
+        g, b = x.shape[:2]
+        side = x.transpose(0, 1).reshape(b, g * self.num_features, *x.shape[3:])
+        momentum = 0.0 if self.momentum is None else self.momentum
+        if self.training and self.track_running_stats:
+            self.num_batches_tracked.add_(1)
+            if self.momentum is None:  # cumulative average, as nn.BatchNorm1d (members step together)
+                momentum = 1.0 / float(self.num_batches_tracked[0])
+        use_batch = self.training or not self.track_running_stats
+        y = F.batch_norm(side, None if self.running_mean is None else self.running_mean.view(-1),
+                         None if self.running_var is None else self.running_var.view(-1),
+                         None if self.weight is None else self.weight.reshape(-1),
+                         None if self.bias is None else self.bias.reshape(-1), use_batch, momentum, self.eps)
+        return y.view(b, g, *x.shape[2:]).transpose(0, 1)
+
+    @classmethod
+    def from_modules(cls, modules: Sequence[nn.BatchNorm1d]) -> GroupedBatchNorm1d:
+        """G ordinary ``nn.BatchNorm1d`` stacked (parameters and running statistics copied)."""
+        _same(modules, "num_features", "eps", "momentum", "affine", "track_running_stats")
+        first = modules[0]
+        layer = cls(first.num_features, len(modules), first.eps, first.momentum, first.affine,
+                    first.track_running_stats)
+        state = first.state_dict()
+        if state:
+            layer.to(next(iter(state.values())).device)
+        with torch.no_grad():
+            for name, value in layer.state_dict().items():
+                value.copy_(torch.stack([m.state_dict()[name] for m in modules]))
+        return layer
+
+    def member(self, g: int) -> nn.BatchNorm1d:
+        """An ordinary ``nn.BatchNorm1d`` holding member g's parameters and running statistics (a copy)."""
+        layer = nn.BatchNorm1d(self.num_features, self.eps, self.momentum, self.affine, self.track_running_stats)
+        state = member_state(self, g)
+        layer.load_state_dict(state)
+        return layer.to(next(iter(state.values())).device) if state else layer
+
+    def extra_repr(self) -> str:
+        """The sizes shown by ``repr``."""
+        return f"{self.num_features}, groups={self.groups}, eps={self.eps}, momentum={self.momentum}"
+
+
+class GroupedDropout(nn.Module):
+    """Dropout with one ``torch.Generator`` per member: member g's mask is drawn only from ``generators[g]``.
+
+    Input (G, B, ...); in training each kept element is scaled by 1 / (1 - p), as ``nn.Dropout``; identity in eval.
+    The generators are the caller's (save and restore their states with the training state: ``fit_group``'s
+    ``generators``); each must live on the input's device.
+    """
+
+    def __init__(self, p: float, generators: Sequence[torch.Generator]):
+        super().__init__()
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"dropout probability {p!r} is out of range [0, 1]")
+        self.p, self.generators = p, list(generators)
+        self.groups = len(self.generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(G, B, ...) -> the same shape, member g masked with generator g's draws."""
+        if not self.training or self.p == 0.0:
+            return x
+        if self.p == 1.0:
+            return x * 0.0
+        keep = torch.empty_like(x)
+        for g, generator in enumerate(self.generators):
+            keep[g].bernoulli_(1.0 - self.p, generator=generator)
+        return x * keep.div_(1.0 - self.p)
+
+    def member(self, g: int) -> nn.Dropout:
+        """An ordinary ``nn.Dropout(p)`` (its masks come from torch's global generator)."""
+        return nn.Dropout(self.p)
+
+    def extra_repr(self) -> str:
+        """The sizes shown by ``repr``."""
+        return f"p={self.p}, groups={self.groups}"
+
+
+# --------------------------------------------------------------------------------------------- training
+
+
+def member_state(module: nn.Module, g: int) -> dict[str, torch.Tensor]:
+    """Member g's slice (a detached copy) of every entry of a grouped module's state dict.
+
+    Raises:
+        ValueError: an entry without a leading member axis (every entry of a grouped model has one).
+    """
+    out = {}
+    for name, value in module.state_dict().items():
+        if value.dim() == 0:
+            raise ValueError(f"state entry {name!r} has no member axis")
+        out[name] = value[g].detach().clone()
+    return out
+
+
+def _check_grouped(model: nn.Module, groups: int) -> None:
+    for name, value in model.state_dict().items():
+        if value.dim() == 0 or value.shape[0] != groups:
+            raise ValueError(f"fit_group: state entry {name!r} of shape {tuple(value.shape)} has no leading member "
+                             f"axis of size {groups}")
+
+
+def _per_member(value: Any, groups: int) -> list[float]:
+    """A value ``train_epoch`` / ``validate`` returned, as one float per member (a scalar counts for every one)."""
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().reshape(-1).tolist() if value.dim() else float(value)
+    if isinstance(value, int | float):
+        return [float(value)] * groups
+    values = [float(v) for v in value]
+    if len(values) != groups:
+        raise ValueError(f"fit_group: {len(values)} values for {groups} members")
+    return values
+
+
+def fit_group(model: nn.Module, optimiser: torch.optim.Optimizer, train_epoch: Callable[[int], dict[str, Any]],
+              validate: Callable[[], dict[str, Any]], *, groups: int, max_epochs: int, patience: int,
+              generators: dict[str, torch.Generator] | None = None, state_path: Path | None = None,
+              resume: bool = False, key: dict[str, Any] | None = None, label: str = "",
+              on_best: Callable[[int, FitResult], None] | None = None) -> list[FitResult]:
+    """Train G members together, each early-stopped on its own validation loss, each's best weights restored.
+
+    Like ``training.pieces.fit``, member by member: member g's history, best epoch, stopping and restored weights
+    are what ``fit`` gives a model trained alone on the same batches. Training ends when every member has stopped
+    (or at ``max_epochs``); a member that stopped still rides along in the batched ops until then (its updates are
+    never kept: its best weights are restored at the end). After every epoch the whole training state goes to
+    ``state_path`` atomically; with ``resume`` and a state there of the same ``key``, training continues after its
+    last epoch with every RNG restored, bit-equal to an uninterrupted run. A state of another key is ignored.
+
+    Args:
+        model: the grouped module (already on its device); every state-dict entry has a leading member axis G.
+        optimiser: its optimiser (elementwise, e.g. Adam, so members stay independent).
+        train_epoch: callable(epoch) training one epoch on the sum of the members' mean losses; returns e.g.
+            ``{"train_loss": G values}`` (tensor or sequence of G; a scalar counts for every member).
+        validate: callable() returning at least ``{"valid_loss": G values}``.
+        groups: G, the number of members.
+        max_epochs: epoch limit.
+        patience: epochs without a lower validation loss before a member stops.
+        generators: the study's own torch generators (shuffling, dropout), saved and restored with the state.
+        state_path: where the training state goes (None: nowhere, no resume).
+        resume: continue from ``state_path`` when it holds this key's state.
+        key: the piece key stored in, and checked against, the state.
+        label: prefix of one log line per epoch on stderr ("" for none).
+        on_best: called with (member, its running result) after each of that member's improving epochs.
+
+    Returns:
+        One ``training.pieces.FitResult`` per member (``train_seconds``: the group's epochs while it trained);
+        the model holds each member's best weights, in eval mode.
+    """
+    _check_grouped(model, groups)
+    generators = generators or {}
+    results = [FitResult() for _ in range(groups)]
+    best: list[dict[str, Any]] = [{"loss": float("inf"), "state": None} for _ in range(groups)]
+    active, epoch_done = [True] * groups, 0
+    if resume and state_path is not None and Path(state_path).exists():
+        saved = torch.load(state_path, map_location=next(model.parameters()).device, weights_only=False)
+        if saved.get("key") == key and saved.get("groups") == groups:
+            model.load_state_dict(saved["model"])
+            optimiser.load_state_dict(saved["optimiser"])
+            pieces.set_rng_state(saved["rng"], generators)
+            best, active, epoch_done = saved["best"], saved["active"], saved["epoch"]
+            results = [FitResult(**r) for r in saved["results"]]
+            for r in results:
+                r.resumed_from = r.epochs_run
+            if label:
+                print(f"{label}: resumed after epoch {epoch_done}", file=sys.stderr, flush=True)
+    for epoch in range(epoch_done + 1, max_epochs + 1):
+        if not any(active):
+            break
+        started = time.perf_counter()
+        model.train()
+        values = dict(train_epoch(epoch))
+        values.update(validate())
+        seconds = time.perf_counter() - started
+        per_member = {k: _per_member(v, groups) for k, v in values.items()}
+        improved = []
+        for g in (g for g in range(groups) if active[g]):
+            result = results[g]
+            for k, v in per_member.items():
+                result.history.setdefault(k, []).append(v[g])
+            result.history.setdefault("seconds", []).append(seconds)
+            result.epochs_run, result.train_seconds = epoch, result.train_seconds + seconds
+            loss = per_member["valid_loss"][g]
+            if loss < best[g]["loss"]:
+                result.best_epoch = epoch
+                best[g] = {"loss": loss, "state": member_state(model, g)}
+                improved.append(g)
+            elif epoch - result.best_epoch >= patience:
+                result.stopped_early, active[g] = epoch < max_epochs, False
+        if label:
+            shown = ", ".join(f"{k} " + "/".join(f"{v:.4f}" for v in vs) for k, vs in per_member.items())
+            print(f"{label} epoch {epoch}: {shown} ({seconds:.1f} s; {sum(active)} of {groups} training)",
+                  file=sys.stderr, flush=True)
+        if state_path is not None:
+            _save_state(state_path, model, optimiser, generators, best, results, active, epoch, key, groups)
+        if on_best is not None:
+            for g in improved:
+                on_best(g, results[g])
+    with torch.no_grad():
+        state = model.state_dict()
+        for g, b in enumerate(best):
+            if b["state"] is not None:
+                for name, value in b["state"].items():
+                    state[name][g].copy_(value)
+    model.eval()
+    return results
+
+
+def _save_state(path: Path, model: nn.Module, optimiser: torch.optim.Optimizer,
+                generators: dict[str, torch.Generator], best: list[dict], results: list[FitResult],
+                active: list[bool], epoch: int, key: Any, groups: int) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(path.name + ".partial")
+    torch.save({"key": key, "groups": groups, "epoch": epoch, "active": active, "model": model.state_dict(),
+                "optimiser": optimiser.state_dict(), "rng": pieces.rng_state(generators), "best": best,
+                "results": [{k: getattr(r, k) for k in FitResult.__dataclass_fields__} for r in results]}, partial)
+    partial.replace(path)
