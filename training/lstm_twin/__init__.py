@@ -10,8 +10,12 @@ the standardised temperature_6 column, converted back to degC for every residual
 from the validation residuals of the last predicted point (default: their maximum rounded up to the next whole
 degree, as in the paper); a step is a fault when its residual exceeds it. Detection runs without and with RPU.
 
+Every experiment trains and scores one twin per seed of ``Config.seeds`` (0, 1, 2 by default), one after the other,
+and reports each seed and the mean and sample std over seeds.
+
 Modules: ``config`` (Config, the paper's values), ``data`` (runs, standardiser, windows), ``models`` (LSTMTwin,
-checkpoints), ``train``, ``rpu`` (model-agnostic windows, threshold, RPU detection), ``detection`` (metrics, the
+checkpoints), ``train`` (one seed's twin), ``grouped`` (the seeds' twins as one group, and the timing that keeps
+them in sequence), ``rpu`` (model-agnostic windows, threshold, RPU detection), ``detection`` (metrics, the
 model-free floor), ``evaluate``
 (residuals, detection, scores), ``sim`` and ``real`` (the experiments), ``report`` (figures, summary.md),
 ``cli`` (``main``, ``run``; ``python -m training.lstm_twin``) and ``study`` (its entry in ``training.studies.STUDIES``).

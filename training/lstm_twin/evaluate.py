@@ -199,7 +199,7 @@ def threshold_sensitivity(model: nn.Module, runs: list[RunSeries], scaler: Stand
 
     Returns:
         One entry per k: ``{"added_steps", "epsilon", <mode>: {"f1", "precision", "recall", "fp"}}`` for every mode of
-        :data:`MODES`.
+        :data:`MODES` (with ``"undefined"`` where a metric is None, as ``detection.detection_metrics``).
     """
     out = []
     for k in steps:

@@ -2,6 +2,14 @@
 
 The loop is ``training.pieces.fit`` (the mechanism every study shares): the training state is written after every
 epoch and an interrupted training resumes to the same weights.
+
+:func:`train_twin` trains one seed's twin; the experiments call it once per seed, one seed after the other, because
+that measured faster than training the seeds as one seed-grouped model (``training.lstm_twin.grouped.train_group``).
+At 256 units and batch 64 the fused ``nn.LSTM`` runs near the CPU's arithmetic limit, so grouping saves no per-op
+overhead worth having, and the grouped LSTM's Python loop over the 30 steps costs more than it saves. One epoch at
+one torch thread, ``python -m training.lstm_twin.grouped --batches 100`` on the project's 2-core AMD EPYC VM (1-min
+load about 5 from other work): one seed 228 ms per batch, three seeds in sequence 673 ms, three seeds grouped
+1,068 ms (at 60 batches, load 4: 195, 583 and 1,110 ms).
 """
 
 from __future__ import annotations
