@@ -26,6 +26,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from torch.autograd.function import once_differentiable
 from torch.nn import functional as F  # noqa: N812 (torch's own alias)
 
 from training import pieces
@@ -152,15 +153,171 @@ class _GroupedRecurrent(nn.Module):
         layer.load_state_dict({f"{k}_l0": v for k, v in member_state(self, g).items()})
         return layer
 
-    def _input_gates(self, x: torch.Tensor) -> torch.Tensor:
-        """The input projection of the whole sequence, one batched matmul: (G, B, T, in) -> (G, B, T, gates)."""
-        g, b, t, _ = x.shape
-        flat = x.reshape(g, b * t, self.input_size)
-        return torch.baddbmm(self.bias_ih.unsqueeze(1), flat, self.weight_ih.transpose(1, 2)).view(g, b, t, -1)
-
     def extra_repr(self) -> str:
         """The sizes shown by ``repr``."""
         return f"{self.input_size}, {self.hidden_size}, groups={self.groups}"
+
+
+class _GRUSequence(torch.autograd.Function):
+    """One GRU layer of G members over a whole sequence, forward and backward written out (no autograd graph).
+
+    Forward: the input projection of every step in one batched matmul, then one batched matmul per step, every
+    elementwise step in place into (G, T, B, .) buffers. ``tanh(a)`` is computed as ``2 * sigmoid(2 a) - 1`` (the
+    new-gate rows doubled once per call): on the CPU torch's ``sigmoid`` is several times faster than its ``tanh``
+    at these sizes, and the two agree to float32 rounding. Backward: backpropagation through time with one batched
+    matmul per step; each weight gradient of the whole sequence in one batched matmul at the end. The step
+    gradients sit in one (G, T, B, 4h) buffer ordered (new * reset, reset, update, new), so that its first 3h
+    columns are the gradient of ``W_hh h`` (with ``W_hh``'s rows in the order new, reset, update) and its last 3h
+    the gradient of ``W_ih x`` in PyTorch's order, both without a copy.
+    """
+
+    @staticmethod
+    def forward(ctx, x, w_ih, w_hh, b_ih, b_hh):  # noqa: ANN001, ANN205, D102 (torch's protocol)
+        g, b, t_len, n_in = x.shape
+        n_h = w_hh.shape[2]
+        scale = x.new_ones(3 * n_h, 1)
+        scale[2 * n_h:] = 2.0
+        xs = x.transpose(1, 2).reshape(g, t_len * b, n_in)
+        gi = torch.baddbmm(b_ih.unsqueeze(1) * scale.T, xs, (w_ih * scale).transpose(1, 2)).view(g, t_len, b, -1)
+        w, bias = (w_hh * scale).transpose(1, 2), b_hh.unsqueeze(1) * scale.T
+        rz, new, ghn, diff, y = (x.new_empty(g, t_len, b, k * n_h) for k in (2, 1, 1, 1, 1))
+        gi_rz, gi_n = gi[..., :2 * n_h].unbind(1), gi[..., 2 * n_h:].unbind(1)
+        rz_t, r_t, z_t = rz.unbind(1), rz[..., :n_h].unbind(1), rz[..., n_h:].unbind(1)
+        new_t, ghn_t, diff_t, y_t = new.unbind(1), ghn.unbind(1), diff.unbind(1), y.unbind(1)
+        minus_one = x.new_full((), -1.0)
+        h = x.new_zeros(g, b, n_h)
+        for t in range(t_len):
+            gh_rz, gh_n = torch.baddbmm(bias, h, w).split((2 * n_h, n_h), dim=-1)
+            torch.add(gi_rz[t], gh_rz, out=rz_t[t]).sigmoid_()
+            ghn_t[t].copy_(gh_n)
+            torch.addcmul(gi_n[t], r_t[t], gh_n, out=new_t[t]).sigmoid_()
+            torch.add(minus_one, new_t[t], alpha=2.0, out=new_t[t])  # tanh of the new gate's input
+            torch.sub(h, new_t[t], out=diff_t[t])
+            h = torch.addcmul(new_t[t], z_t[t], diff_t[t], out=y_t[t])
+        ctx.save_for_backward(xs, w_ih, w_hh, y, rz, new, ghn, diff)
+        ctx.x_shape = x.shape
+        return y
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, dy):  # noqa: ANN001, ANN205, D102
+        xs, w_ih, w_hh, y, rz, new, ghn, diff = ctx.saved_tensors
+        g, t_len, b, n_h = y.shape
+        dy_t = dy.contiguous().unbind(1)
+        z = rz[..., n_h:]
+        dsig = torch.addcmul(rz, rz, rz, value=-1.0)  # sigmoid' = s (1 - s)
+        d_new = ((1.0 - z) * torch.addcmul(torch.ones_like(new), new, new, value=-1.0)).unbind(1)
+        d_z = (diff * dsig[..., n_h:]).unbind(1)  # dh / d(update gate input)
+        d_r = (ghn * dsig[..., :n_h]).mul_(0.5).unbind(1)  # d(new gate input) / d(reset); ghn is 2 (W_hn h + b_hn)
+        r_t, z_t = rz[..., :n_h].unbind(1), z.unbind(1)
+        steps = y.new_empty(g, t_len, b, 4 * n_h)  # (new * reset, reset, update, new) gate-input gradients
+        s_nr, s_r, s_z, s_n = (steps[..., k * n_h:(k + 1) * n_h].unbind(1) for k in range(4))
+        s_hh = steps[..., :3 * n_h].unbind(1)
+        w_nrz = torch.cat((w_hh[:, 2 * n_h:], w_hh[:, :2 * n_h]), dim=1)
+        dh = dy_t[t_len - 1]
+        for t in range(t_len - 1, -1, -1):
+            torch.mul(dh, d_new[t], out=s_n[t])
+            torch.mul(dh, d_z[t], out=s_z[t])
+            torch.mul(s_n[t], d_r[t], out=s_r[t])
+            torch.mul(s_n[t], r_t[t], out=s_nr[t])
+            if t:
+                dh = torch.baddbmm(torch.addcmul(dy_t[t - 1], dh, z_t[t]), s_hh[t], w_nrz)
+        flat = steps.view(g, t_len * b, 4 * n_h)
+        dgi = flat[..., n_h:]
+        # h_0 = 0: the gradient of W_hh is the sum over steps 2..T of (step gradient)^T h_{t-1}
+        later = steps[:, 1:, :, :3 * n_h].reshape(g, (t_len - 1) * b, 3 * n_h)
+        dw_nrz = torch.bmm(later.transpose(1, 2), y[:, :-1].reshape(g, (t_len - 1) * b, n_h))
+        db_nrz = flat[..., :3 * n_h].sum(1)
+        dw_hh = torch.cat((dw_nrz[:, n_h:], dw_nrz[:, :n_h]), dim=1)
+        db_hh = torch.cat((db_nrz[:, n_h:], db_nrz[:, :n_h]), dim=1)
+        dw_ih = torch.bmm(xs.transpose(1, 2), dgi).transpose(1, 2)  # (x^T dgi)^T: the fast order for a narrow x
+        dx = None
+        if ctx.needs_input_grad[0]:
+            dx = torch.bmm(dgi, w_ih).view(g, t_len, b, -1).transpose(1, 2).reshape(ctx.x_shape)
+        return dx, dw_ih, dw_hh, dgi.sum(1), db_hh
+
+
+class _LSTMSequence(torch.autograd.Function):
+    """One LSTM layer of G members over a whole sequence, forward and backward written out (no autograd graph).
+
+    As :class:`_GRUSequence`. Inside, the gates are reordered (input, forget, output, cell) so that one ``sigmoid``
+    covers all four gates of a step: the cell-gate rows are doubled and the cell state is kept doubled, so that
+    every ``tanh`` is ``2 * sigmoid(2 a) - 1``.
+    """
+
+    @staticmethod
+    def forward(ctx, x, w_ih, w_hh, b_ih, b_hh):  # noqa: ANN001, ANN205, D102
+        g, b, t_len, n_in = x.shape
+        n_h = w_hh.shape[2]
+        order = torch.cat((torch.arange(2 * n_h), torch.arange(3 * n_h, 4 * n_h), torch.arange(2 * n_h, 3 * n_h)))
+        order = order.to(x.device)
+        scale = x.new_ones(4 * n_h, 1)
+        scale[3 * n_h:] = 2.0
+        w_hh_o = w_hh[:, order]
+        xs = x.transpose(1, 2).reshape(g, t_len * b, n_in)
+        gi = torch.baddbmm((b_ih + b_hh)[:, order].unsqueeze(1) * scale.T, xs,
+                           (w_ih[:, order] * scale).transpose(1, 2)).view(g, t_len, b, -1).unbind(1)
+        w = (w_hh_o * scale).transpose(1, 2)
+        act = x.new_empty(g, t_len, b, 4 * n_h)
+        c2, tc, y = (x.new_empty(g, t_len, b, n_h) for _ in range(3))
+        act_t, c2_t, tc_t, y_t = act.unbind(1), c2.unbind(1), tc.unbind(1), y.unbind(1)
+        i_t, f_t, o_t, cell_t = (act[..., k * n_h:(k + 1) * n_h].unbind(1) for k in range(4))
+        minus_one, minus_two = x.new_full((), -1.0), x.new_full((), -2.0)
+        for t in range(t_len):
+            if t:
+                act_t[t].copy_(torch.baddbmm(gi[t], y_t[t - 1], w)).sigmoid_()
+            else:
+                torch.sigmoid(gi[t], out=act_t[t])
+            torch.add(minus_two, cell_t[t], alpha=4.0, out=cell_t[t])  # 2 tanh(cell gate input)
+            if t:
+                torch.mul(f_t[t], c2_t[t - 1], out=c2_t[t]).addcmul_(i_t[t], cell_t[t])
+            else:
+                torch.mul(i_t[t], cell_t[t], out=c2_t[t])
+            torch.add(minus_one, torch.sigmoid(c2_t[t], out=tc_t[t]), alpha=2.0, out=tc_t[t])  # tanh(c)
+            torch.mul(o_t[t], tc_t[t], out=y_t[t])
+        ctx.save_for_backward(xs, w_ih, w_hh_o, order, act, c2, tc, y)
+        ctx.x_shape = x.shape
+        return y
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, dy):  # noqa: ANN001, ANN205, D102
+        xs, w_ih, w_hh_o, order, act, c2, tc, y = ctx.saved_tensors
+        g, t_len, b, n_h = y.shape
+        dy_t = dy.contiguous().unbind(1)
+        sig = act[..., :3 * n_h]
+        dsig = torch.addcmul(sig, sig, sig, value=-1.0)
+        i, o, cell = act[..., :n_h], act[..., 2 * n_h:3 * n_h], act[..., 3 * n_h:] * 0.5
+        d_c = (o * torch.addcmul(torch.ones_like(tc), tc, tc, value=-1.0)).unbind(1)  # dc / dh
+        c_prev = torch.cat((c2.new_zeros(g, 1, b, n_h), c2[:, :-1]), dim=1).mul_(0.5)
+        d_if = torch.stack((cell * dsig[..., :n_h], c_prev * dsig[..., n_h:2 * n_h]), dim=3).unbind(1)
+        d_o = (tc * dsig[..., 2 * n_h:]).unbind(1)
+        d_cell = (i * torch.addcmul(torch.ones_like(cell), cell, cell, value=-1.0)).unbind(1)
+        f_t = act[..., n_h:2 * n_h].unbind(1)
+        steps = y.new_empty(g, t_len, b, 4 * n_h)
+        s_t = steps.unbind(1)
+        s_if = steps[..., :2 * n_h].unflatten(-1, (2, n_h)).unbind(1)
+        s_o, s_cell = steps[..., 2 * n_h:3 * n_h].unbind(1), steps[..., 3 * n_h:].unbind(1)
+        dh, dc = dy_t[t_len - 1], None
+        for t in range(t_len - 1, -1, -1):
+            dc = torch.mul(dh, d_c[t]) if dc is None else dc.addcmul_(dh, d_c[t])
+            torch.mul(dc.unsqueeze(2), d_if[t], out=s_if[t])
+            torch.mul(dh, d_o[t], out=s_o[t])
+            torch.mul(dc, d_cell[t], out=s_cell[t])
+            if t:
+                dc.mul_(f_t[t])
+                dh = torch.baddbmm(dy_t[t - 1], s_t[t], w_hh_o)
+        back = torch.empty_like(order)
+        back[order] = torch.arange(order.numel(), device=order.device)
+        flat = steps.view(g, t_len * b, 4 * n_h)
+        later = steps[:, 1:].reshape(g, (t_len - 1) * b, 4 * n_h)
+        dw_hh = torch.bmm(later.transpose(1, 2), y[:, :-1].reshape(g, (t_len - 1) * b, n_h))[:, back]
+        dw_ih = torch.bmm(xs.transpose(1, 2), flat).transpose(1, 2)[:, back]
+        db = flat.sum(1)[:, back]
+        dx = None
+        if ctx.needs_input_grad[0]:
+            dx = torch.bmm(flat, w_ih[:, order]).view(g, t_len, b, -1).transpose(1, 2).reshape(ctx.x_shape)
+        return dx, dw_ih, dw_hh, db, db
 
 
 class GroupedGRU(_GroupedRecurrent):
@@ -168,7 +325,8 @@ class GroupedGRU(_GroupedRecurrent):
 
     Parameters ``weight_ih`` (G, 3h, in), ``weight_hh`` (G, 3h, h), ``bias_ih`` and ``bias_hh`` (G, 3h), gates in
     PyTorch's order (reset, update, new): member g's slices are an ``nn.GRU`` layer's ``*_l0`` parameters.
-    Input (G, B, T, in) -> (y (G, B, T, h), None); the initial state is zero.
+    Input (G, B, T, in) -> (y (G, B, T, h), None); the initial state is zero. Forward and backward of the whole
+    sequence are written out (the input projection in one batched matmul, then one per step).
     """
 
     n_gates = 3
@@ -176,20 +334,8 @@ class GroupedGRU(_GroupedRecurrent):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
         """(G, B, T, in) -> (outputs of every step (G, B, T, h), None)."""
-        gi = self._input_gates(x)
-        h = x.new_zeros(self.groups, x.shape[1], self.hidden_size)
-        w = self.weight_hh.transpose(1, 2)
-        bias = self.bias_hh.unsqueeze(1)
-        n_h = self.hidden_size
-        outputs = []
-        for t in range(x.shape[2]):
-            gh = torch.baddbmm(bias, h, w)
-            rz = torch.sigmoid(gi[:, :, t, :2 * n_h] + gh[..., :2 * n_h])
-            r, z = rz[..., :n_h], rz[..., n_h:]
-            n = torch.tanh(gi[:, :, t, 2 * n_h:] + r * gh[..., 2 * n_h:])
-            h = n + z * (h - n)
-            outputs.append(h)
-        return torch.stack(outputs, dim=2), None
+        y = _GRUSequence.apply(x, self.weight_ih, self.weight_hh, self.bias_ih, self.bias_hh)
+        return y.transpose(1, 2), None
 
 
 class GroupedLSTM(_GroupedRecurrent):
@@ -197,7 +343,8 @@ class GroupedLSTM(_GroupedRecurrent):
 
     Parameters ``weight_ih`` (G, 4h, in), ``weight_hh`` (G, 4h, h), ``bias_ih`` and ``bias_hh`` (G, 4h), gates in
     PyTorch's order (input, forget, cell, output): member g's slices are an ``nn.LSTM`` layer's ``*_l0`` parameters.
-    Input (G, B, T, in) -> (y (G, B, T, h), None); the initial states are zero.
+    Input (G, B, T, in) -> (y (G, B, T, h), None); the initial states are zero. Forward and backward written out
+    as :class:`GroupedGRU`'s.
     """
 
     n_gates = 4
@@ -205,20 +352,8 @@ class GroupedLSTM(_GroupedRecurrent):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
         """(G, B, T, in) -> (outputs of every step (G, B, T, h), None)."""
-        gi = self._input_gates(x)
-        h = x.new_zeros(self.groups, x.shape[1], self.hidden_size)
-        c = h
-        w = self.weight_hh.transpose(1, 2)
-        n_h = self.hidden_size
-        outputs = []
-        for t in range(x.shape[2]):
-            gates = torch.baddbmm(gi[:, :, t], h, w) + self.bias_hh.unsqueeze(1)
-            ifo = torch.sigmoid(torch.cat((gates[..., :2 * n_h], gates[..., 3 * n_h:]), dim=-1))
-            i, f, o = ifo[..., :n_h], ifo[..., n_h:2 * n_h], ifo[..., 2 * n_h:]
-            c = f * c + i * torch.tanh(gates[..., 2 * n_h:3 * n_h])
-            h = o * torch.tanh(c)
-            outputs.append(h)
-        return torch.stack(outputs, dim=2), None
+        y = _LSTMSequence.apply(x, self.weight_ih, self.weight_hh, self.bias_ih, self.bias_hh)
+        return y.transpose(1, 2), None
 
 
 # ---------------------------------------------------------------------------------------------- conv / bn
