@@ -2,22 +2,29 @@
 
 Per study model, at the paper's batch size:
 
-- ``samples_per_s``: training samples per second of the study's own training function (one short epoch on
-  synthetic inputs of the real shapes; validation kept negligible);
-- ``flop_per_sample``: forward + backward FLOPs of one training sample (``torch.utils.flop_counter``: matmuls and
-  convolutions, which is where the arithmetic is; LSTM layers, one fused op on the CPU, counted from their sizes);
-- ``bound_samples_per_s``: the FLOP bound: every matmul / convolution of one training step replayed alone at its
-  own shapes (so at this CPU's measured rate for exactly those shapes, ``gemm_gflops_at_shapes``), summed, and
-  nothing else (no elementwise ops, no optimiser, no Python); ``ratio`` = bound / measured (1 = at the bound);
-- ``s_per_epoch``: the study dataset's training samples (``n_train``: windows or records of the train split
-  under ``data/``, an upper bound for the TX60 before its purity filter) divided by ``samples_per_s``.
+- ``groups``: models trained together (G seeds, ``training.grouped``); the TX60 models are measured grouped as the
+  study trains them (G = 3) and with one seed (G = 1), beside ``nn``: one ordinary ``RecurrentClassifier``
+  (``nn.GRU`` / ``nn.LSTM``) trained by a plain loop, the ungrouped training of one seed;
+- ``samples_per_s``: training samples per second of the study's own training function, member-samples for a group
+  (G models on a batch each count G batches; one short epoch on synthetic inputs of the real shapes; validation
+  kept negligible);
+- ``flop_per_sample``: forward + backward FLOPs of one training (member-)sample (``torch.utils.flop_counter``:
+  matmuls and convolutions, which is where the arithmetic is; ``nn.LSTM`` layers, one fused op on the CPU, counted
+  from their sizes);
+- ``bound_samples_per_s``: the FLOP bound: every matmul / convolution of one training step (of the whole group)
+  replayed alone at its own shapes (so at this CPU's measured rate for exactly those shapes,
+  ``gemm_gflops_at_shapes``), summed, and nothing else (no elementwise ops, no optimiser, no Python); ``ratio`` =
+  bound / measured (1 = at the bound);
+- ``s_per_epoch``: one epoch of every member over the study dataset's training samples (``n_train``: windows or
+  records of the train split under ``data/``, an upper bound for the TX60 before its purity filter), i.e.
+  ``groups * n_train / samples_per_s``.
 
 ``peak_gemm_gflops`` is a 1024 x 1024 x 1024 float32 matmul, the CPU's best case. The machine may be shared:
 every number is a short burst, and the load average at the start is recorded.
 
 Examples:
     python -m benchmarks.training                   # every study, 1 torch thread
-    python -m benchmarks.training --threads 1,2 --studies tx60_gru
+    python -m benchmarks.training --threads 1,2 --studies gru_classifier_gru,gru_classifier_lstm
 """
 
 from __future__ import annotations
@@ -164,18 +171,48 @@ def _n_train(path: str, span: int, windows: bool) -> int | None:
     return int(np.maximum(runs["n_steps"] - span + 1, 0).sum()) if windows else int(runs.size)
 
 
-def _tx60(cell: str) -> dict[str, Any]:
+def _tx60(cell: str) -> list[dict[str, Any]]:
+    """The TX60 classifier trained as the study trains it (3 seeds grouped, and 1), and one ordinary model."""
     from training import gru_classifier as gc
 
     n, batch = 4096, 32
     sets = {k: (torch.randn(m, 10, 9), torch.randint(0, 49, (m,))) for k, m in (("train", n), ("valid", 32))}
-    cfg = gc.Config(model=cell, max_epochs=1, patience=1)
+    n_train = _n_train("data/staubli_tx60", 10, True)
+    out = [_tx60_ordinary(cell, sets, batch) | {"n_train": n_train}]
+    for seeds in ((0,), (0, 1, 2)):
+        cfg = gc.Config(model=cell, max_epochs=1, patience=1, seeds=seeds)
+        groups = len(seeds)
+        model = gc.GroupedRecurrentClassifier(9, 49, cell, groups=groups)
+        x, y = sets["train"][0][:groups * batch].view(groups, batch, 10, 9), sets["train"][1][:groups * batch]
+        out.append({"train": lambda cfg=cfg: gc.train_model(cfg, sets, 49, progress=False, verbose=False), "n": n,
+                    "batch": batch, "groups": groups, "model": model,
+                    "step": lambda m=model, x=x, y=y: nn.functional.cross_entropy(
+                        m(x).flatten(0, 1), y, reduction="sum").div(batch).backward(),
+                    "n_train": n_train})
+    return out
+
+
+def _tx60_ordinary(cell: str, sets: dict[str, tuple[torch.Tensor, torch.Tensor]], batch: int) -> dict[str, Any]:
+    """One ordinary RecurrentClassifier (``nn.GRU`` / ``nn.LSTM`` layers) trained one epoch by a plain loop."""
+    from training import gru_classifier as gc
+    from training import pieces
+
+    x_train, y_train = sets["train"]
+
+    def train() -> None:
+        torch.manual_seed(0)
+        model = gc.RecurrentClassifier(9, 49, cell)
+        optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
+        for idx in pieces.batches(x_train.shape[0], batch, torch.Generator().manual_seed(0), x_train.device):
+            loss = nn.functional.cross_entropy(model(x_train[idx]), y_train[idx])
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+
     model = gc.RecurrentClassifier(9, 49, cell)
-    x, y = sets["train"][0][:batch], sets["train"][1][:batch]
-    return {"train": lambda: gc.train_model(cfg, sets, 49, progress=False, verbose=False), "n": n, "batch": batch,
-            "model": model,
-            "step": lambda: nn.functional.cross_entropy(model(x), y).backward(),
-            "n_train": _n_train("data/staubli_tx60", 10, True)}
+    x, y = x_train[:batch], y_train[:batch]
+    return {"train": train, "n": x_train.shape[0], "batch": batch, "groups": "nn", "model": model,
+            "step": lambda: nn.functional.cross_entropy(model(x), y).backward()}
 
 
 def _twin() -> dict[str, Any]:
@@ -218,35 +255,42 @@ def _point_machine(name: str) -> dict[str, Any]:
             "n_train": _n_train("data/point_machine", 1, False)}
 
 
-SETUPS: dict[str, Callable[[], dict[str, Any]]] = {
+#: Study model -> its setup: a dict, or a list of dicts (variants, e.g. grouped and not) measured side by side.
+SETUPS: dict[str, Callable[[], dict[str, Any] | list[dict[str, Any]]]] = {
     "gru_classifier_gru": lambda: _tx60("gru"), "gru_classifier_lstm": lambda: _tx60("lstm"), "lstm_twin": _twin,
     "point_machine_cnn": lambda: _point_machine("cnn"), "point_machine_lstm": lambda: _point_machine("lstm"),
     "point_machine_cnn_lstm": lambda: _point_machine("cnn_lstm"),
 }
 
 
-def bench_study(study: str, threads: int) -> dict[str, Any]:
-    """Measured training throughput, FLOP bound and their ratio of one study model at ``threads`` threads."""
+def bench_study(study: str, threads: int) -> list[dict[str, Any]]:
+    """Measured training throughput, FLOP bound and their ratio of one study model (each variant) at ``threads``."""
     torch.set_num_threads(threads)
-    setup = SETUPS[study]()
-    setup["train"]()  # warm-up (allocator, kernels)
-    started = time.perf_counter()
-    setup["train"]()
-    measured = setup["n"] / (time.perf_counter() - started)
-    bound = step_bound(setup["step"], setup["model"])
-    bound_rate = setup["batch"] / bound["gemm_seconds_per_step"]
-    n_train = setup["n_train"]
-    return {"study": study, "threads": threads, "batch": setup["batch"], "samples_per_s": measured,
-            "flop_per_sample": bound["flop_per_step"] / setup["batch"], **bound,
-            "bound_samples_per_s": bound_rate, "ratio": bound_rate / measured, "n_train": n_train,
-            "s_per_epoch": n_train / measured if n_train else None}
+    setups = SETUPS[study]()
+    rows = []
+    for setup in setups if isinstance(setups, list) else [setups]:
+        groups = setup.get("groups", 1)
+        members = 1 if groups == "nn" else groups
+        setup["train"]()  # warm-up (allocator, kernels)
+        started = time.perf_counter()
+        setup["train"]()
+        measured = members * setup["n"] / (time.perf_counter() - started)
+        bound = step_bound(setup["step"], setup["model"])
+        bound_rate = members * setup["batch"] / bound["gemm_seconds_per_step"]
+        n_train = setup["n_train"]
+        rows.append({"study": study, "groups": groups, "threads": threads, "batch": setup["batch"],
+                     "samples_per_s": measured, "flop_per_sample": bound["flop_per_step"] / (members * setup["batch"]),
+                     **bound, "bound_samples_per_s": bound_rate, "ratio": bound_rate / measured, "n_train": n_train,
+                     "s_per_epoch": members * n_train / measured if n_train else None,
+                     "load_average_1min": os.getloadavg()[0]})
+    return rows
 
 
 def bench(studies: tuple[str, ...] = STUDIES, threads: tuple[int, ...] = (1,)) -> dict[str, Any]:
     """Every study at every thread count, with the CPU's peak GEMM rate and the load average at the start."""
     load = os.getloadavg()[0]
     peak = {t: (torch.set_num_threads(t), peak_gemm_gflops())[1] for t in threads}
-    rows = [bench_study(s, t) for s in studies for t in threads]
+    rows = [row for s in studies for t in threads for row in bench_study(s, t)]
     return {"load_average_1min_at_start": load, "peak_gemm_gflops": peak, "rows": rows}
 
 
@@ -255,13 +299,15 @@ def markdown(result: dict[str, Any]) -> str:
     peak = ", ".join(f"{v:.1f} GFLOP/s at {t} thread(s)" for t, v in result["peak_gemm_gflops"].items())
     lines = [f"Training throughput vs FLOP bound (peak float32 GEMM {peak}; 1-min load average "
              f"{result['load_average_1min_at_start']:.1f} at the start):", "",
-             "| study | threads | batch | samples/s | s/epoch (n_train) | MFLOP/sample | GEMM GFLOP/s at its shapes "
-             "| FLOP-bound samples/s | bound / measured |", "|---|---|---|---|---|---|---|---|---|"]
+             "| study | groups | threads | batch | samples/s | s/epoch (n_train) | MFLOP/sample "
+             "| GEMM GFLOP/s at its shapes | FLOP-bound samples/s | bound / measured | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         epoch = "–" if r["s_per_epoch"] is None else f"{r['s_per_epoch']:.0f} ({r['n_train']:,})"
-        lines.append(f"| {r['study']} | {r['threads']} | {r['batch']} | {r['samples_per_s']:,.0f} | {epoch} | "
+        lines.append(f"| {r['study']} | {r['groups']} | {r['threads']} | {r['batch']} | {r['samples_per_s']:,.0f} "
+                     f"| {epoch} | "
                      f"{r['flop_per_sample'] / 1e6:.2f} | {r['gemm_gflops_at_shapes']:.1f} | "
-                     f"{r['bound_samples_per_s']:,.0f} | {r['ratio']:.2f} |")
+                     f"{r['bound_samples_per_s']:,.0f} | {r['ratio']:.2f} | {r['load_average_1min']:.1f} |")
     return "\n".join(lines) + "\n"
 
 

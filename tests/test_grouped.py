@@ -125,3 +125,92 @@ def test_grouped_dropout_mask_of_a_member_comes_only_from_its_generator():
     assert 0.6 < kept < 0.8 and torch.allclose(y[y > 0], torch.tensor(1 / 0.7))
     layer.eval()
     assert torch.equal(layer(x), x)
+
+
+def _regression(groups: int, seed: int = 0):
+    """A grouped linear model, its Adam, a train_epoch drawing its batches from a generator, and fixed data."""
+    torch.manual_seed(seed)
+    model = grouped.GroupedLinear(4, 1, groups)
+    optimiser = torch.optim.Adam(model.parameters(), lr=0.05)
+    draw = torch.Generator().manual_seed(seed)
+    x, w = torch.randn(64, 4), torch.tensor([[1.0], [-2.0], [0.5], [3.0]])
+    y = x @ w
+    calls = []
+
+    def train_epoch(epoch: int) -> dict:
+        calls.append(epoch)
+        idx = torch.randint(0, 64, (groups, 16), generator=draw)
+        each = ((model(x[idx]) - y[idx]) ** 2).mean(dim=(1, 2))
+        optimiser.zero_grad()
+        each.sum().backward()
+        optimiser.step()
+        return {"train_loss": each.detach()}
+
+    return model, optimiser, train_epoch, draw, calls
+
+
+def test_fit_group_stops_each_member_on_its_own_and_restores_its_best_weights():
+    model, optimiser, train_epoch, draw, calls = _regression(2)
+    # member 0's validation loss only gets worse after epoch 1; member 1's improves every epoch
+    schedule = {0: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], 1: [8.0, 7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0]}
+    best_states, moved = {}, {}
+
+    def validate() -> dict:
+        epoch = len(calls)
+        moved[epoch] = grouped.member_state(model, 0)
+        return {"valid_loss": [schedule[0][epoch - 1], schedule[1][epoch - 1]]}
+
+    def on_best(g: int, result) -> None:
+        best_states[(g, result.best_epoch)] = grouped.member_state(model, g)
+
+    results = grouped.fit_group(model, optimiser, train_epoch, validate, groups=2, max_epochs=8, patience=3,
+                                generators={"draw": draw}, on_best=on_best)
+    first, second = results
+    assert (first.best_epoch, first.epochs_run, first.stopped_early) == (1, 4, True)
+    assert (second.best_epoch, second.epochs_run, second.stopped_early) == (8, 8, False)
+    assert first.history["valid_loss"] == schedule[0][:4] and len(second.history["valid_loss"]) == 8
+    assert calls == list(range(1, 9))  # the group trains until its last member stops
+    final = grouped.member_state(model, 0)
+    assert torch.equal(final["weight"], best_states[(0, 1)]["weight"])  # member 0 keeps its epoch-1 weights
+    assert not torch.equal(final["weight"], moved[8]["weight"])  # though it rode along (and moved) until epoch 8
+    assert torch.equal(grouped.member_state(model, 1)["weight"], best_states[(1, 8)]["weight"])
+    assert not model.training
+
+
+def test_fit_group_ends_when_every_member_has_stopped():
+    model, optimiser, train_epoch, _, calls = _regression(2)
+    results = grouped.fit_group(model, optimiser, train_epoch, lambda: {"valid_loss": [1.0 + len(calls)] * 2},
+                                groups=2, max_epochs=20, patience=2)
+    assert calls == [1, 2, 3] and [r.epochs_run for r in results] == [3, 3]
+
+
+def test_fit_group_resumes_bit_equal_after_an_interruption(tmp_path):
+    x_valid = torch.randn(32, 4)
+
+    def run(state, cut_at=None, resume=False):
+        model, optimiser, train_epoch, draw, calls = _regression(3, seed=4)
+
+        def epoch_or_cut(epoch: int) -> dict:
+            if epoch == cut_at:
+                raise RuntimeError("cut")
+            return train_epoch(epoch)
+
+        def validate() -> dict:
+            with torch.no_grad():
+                return {"valid_loss": (model(x_valid.expand(3, -1, -1)) ** 2).mean(dim=(1, 2))}
+
+        results = grouped.fit_group(model, optimiser, epoch_or_cut, validate, groups=3, max_epochs=6, patience=6,
+                                    generators={"draw": draw}, state_path=state, resume=resume, key={"k": 1})
+        return model, results
+
+    reference, ref_results = run(None)
+    state = tmp_path / "state.pt"
+    with pytest.raises(RuntimeError, match="cut"):
+        run(state, cut_at=4)
+    resumed, results = run(state, resume=True)
+    assert [r.resumed_from for r in results] == [3, 3, 3]
+    assert torch.equal(resumed.weight, reference.weight) and torch.equal(resumed.bias, reference.bias)
+    for mine, theirs in zip(results, ref_results, strict=True):
+        assert mine.history["valid_loss"] == theirs.history["valid_loss"] and mine.best_epoch == theirs.best_epoch
+    with pytest.raises(ValueError, match="leading member axis"):
+        grouped.fit_group(nn.Linear(2, 2), None, None, None, groups=3, max_epochs=1, patience=1)

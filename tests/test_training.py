@@ -1,5 +1,5 @@
-"""TX60 classifier: window labelling rule, splits, learning on separable data, and a tiny-preset run whose saved
-metrics are recomputed from its checkpoint."""
+"""TX60 classifier: window labelling rule, splits, learning on separable data, seeds trained together as they train
+alone, and a tiny-preset run whose saved metrics are recomputed from each seed's checkpoint."""
 
 from __future__ import annotations
 
@@ -56,59 +56,73 @@ def test_classifier_learns_an_easily_separable_problem_in_a_few_epochs(model):
     w = _separable(150, n_classes, np.random.default_rng(0))
     index = gc.split_windows(w, "run", 0)
     sets = {k: (torch.from_numpy(w.x[v]), torch.from_numpy(w.y[v])) for k, v in index.items()}
-    cfg = gc.Config(model=model, max_epochs=4, patience=4)
-    net, history, best_epoch = gc.train_model(cfg, sets, n_classes, progress=False, verbose=False)
+    cfg = gc.Config(model=model, max_epochs=4, patience=4, seeds=(0, 5))
+    net, fits = gc.train_model(cfg, sets, n_classes, progress=False, verbose=False)
     _, predicted = gc._evaluate(net, *sets["test"])
-    accuracy = float((predicted == sets["test"][1].numpy()).mean())
-    assert accuracy > 0.9, f"chance is {1 / n_classes:.2f}, got {accuracy:.3f}"  # random weights score ~0.25
-    assert best_epoch >= 1 and history["valid_loss"][best_epoch - 1] == min(history["valid_loss"])
+    assert predicted.shape == (2, sets["test"][1].numel())
+    for g, fit in enumerate(fits):
+        accuracy = float((predicted[g] == sets["test"][1].numpy()).mean())
+        assert accuracy > 0.9, f"chance is {1 / n_classes:.2f}, got {accuracy:.3f}"  # random weights score ~0.25
+        assert fit.best_epoch >= 1 and fit.history["valid_loss"][fit.best_epoch - 1] == min(fit.history["valid_loss"])
+    assert fits[0].history["valid_loss"] != fits[1].history["valid_loss"]  # two seeds, two models
 
 
 @pytest.mark.parametrize("model", ["gru", "lstm"])
 def test_classifier_trains_a_few_steps_and_writes_its_results(tiny_datasets, tmp_path, model):
     data = tiny_datasets["staubli_tx60"]
     code = gc.main(["--data", str(data), "--out", str(tmp_path), "--model", model, "--max-epochs", "2",
-                    "--no-progress"])
+                    "--seeds", "0,4", "--no-progress"])
     assert code == 0
     out = tmp_path / f"{model}-run-split"
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["epochs_run"] == 2
-    assert metrics["history"]["train_loss"][1] < metrics["history"]["train_loss"][0]
+    assert metrics["epochs_run"] == 2 and [s["seed"] for s in metrics["seeds"]] == [0, 4]
+    for entry in metrics["seeds"]:
+        assert entry["epochs_run"] == 2 and entry["best_epoch"] in (1, 2)
+        assert entry["history"]["train_loss"][1] < entry["history"]["train_loss"][0]
+        assert (out / f"training_curves-seed{entry['seed']}.png").exists()
     assert (out / "confusion_matrix.png").stat().st_size > 10_000
-    assert (out / "training_curves.png").exists()
+    for name, mean in metrics["metrics"].items():  # the mean and sample std over the seeds of every metric
+        values = [s["metrics"][name] for s in metrics["seeds"]]
+        assert mean == pytest.approx(np.mean(values)) and metrics["metrics_std"][name] == pytest.approx(
+            np.std(values, ddof=1))
+    assert metrics["n_test"] == metrics["windows"]["test"] > 0
     summary = (tmp_path / "summary.md").read_text()
-    assert f"| {model.upper()} | run |" in summary and "Recall per locked joint" in summary
+    assert f"| {model.upper()} | run | 0,4 |" in summary and "Recall per locked joint" in summary
     assert set(metrics["per_joint_accuracy"]) >= {"all", "nominal", "joint_1"} and metrics["piece"]["config_hash"]
     assert metrics["device"]["type"] == "cpu" and metrics["wall_s"] >= metrics["train_seconds"] > 0
-    checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
-    assert checkpoint["inputs"] == read_header(shard_paths(data)[0])["default_inputs"]
-    assert set(checkpoint["dataset_sha256"]) == {p.name for p in data.glob("shard_*.h5")}
-    _check_metrics_against_checkpoint(data, metrics, checkpoint)
+    for entry in metrics["seeds"]:
+        checkpoint = torch.load(out / gc.checkpoint_name(entry["seed"]), weights_only=False)
+        assert checkpoint["seed"] == entry["seed"]
+        assert checkpoint["inputs"] == read_header(shard_paths(data)[0])["default_inputs"]
+        assert set(checkpoint["dataset_sha256"]) == {p.name for p in data.glob("shard_*.h5")}
+        _check_metrics_against_checkpoint(data, entry, checkpoint)
+    summed = np.sum([s["confusion_matrix"] for s in metrics["seeds"]], axis=0)
+    assert summed.tolist() == metrics["confusion_matrix_summed"]
 
 
-def _check_metrics_against_checkpoint(data, metrics: dict, checkpoint: dict) -> None:
-    """Rebuild the test windows, predict them with the saved model, and recompute every saved score by hand."""
+def _check_metrics_against_checkpoint(data, entry: dict, checkpoint: dict) -> None:
+    """Rebuild the test windows, predict them with one seed's saved model, and recompute its saved scores by hand."""
     windows, _ = gc.load_windows(gc.Config(data=str(data)))
     test = gc.split_windows(windows, "run", 0)["test"]
-    assert test.size == metrics["windows"]["test"] > 0
     model = gc.RecurrentClassifier(**checkpoint["model"])
-    model.load_state_dict(checkpoint["model_state"])
+    model.load_state_dict(checkpoint["model_state"])  # an ordinary classifier's state dict
     x = (windows.x[test] - checkpoint["scaler_mean"]) / checkpoint["scaler_scale"]
-    _, predicted = gc._evaluate(model, torch.from_numpy(x.astype(np.float32)), torch.from_numpy(windows.y[test]))
+    with torch.no_grad():
+        predicted = model.eval()(torch.from_numpy(x.astype(np.float32))).argmax(1).numpy()
     n_classes = checkpoint["model"]["n_classes"]
     matrix = np.zeros((n_classes, n_classes), int)
     np.add.at(matrix, (windows.y[test], predicted), 1)
-    assert matrix.tolist() == metrics["confusion_matrix"] and matrix.sum() == test.size
+    assert matrix.tolist() == entry["confusion_matrix"] and matrix.sum() == test.size
     tp, predicted_n, true_n = np.diag(matrix), matrix.sum(axis=0), matrix.sum(axis=1)
     precision = np.divide(tp, predicted_n, out=np.zeros(n_classes), where=predicted_n > 0)
     recall = np.divide(tp, true_n, out=np.zeros(n_classes), where=true_n > 0)
     f1 = np.divide(2 * precision * recall, precision + recall, out=np.zeros(n_classes), where=precision + recall > 0)
-    m = metrics["metrics"]
+    m = entry["metrics"]
     assert m["accuracy"] == pytest.approx(tp.sum() / test.size)
     assert (m["macro_precision"], m["macro_recall"], m["macro_f1"]) == pytest.approx(
         (precision.mean(), recall.mean(), f1.mean()))
     assert m["weighted_f1"] == pytest.approx(float((f1 * true_n).sum() / true_n.sum()))
-    assert metrics["fault_location_accuracy"] >= m["accuracy"]  # merging onset classes can only add hits
+    assert entry["fault_location_accuracy"] >= m["accuracy"]  # merging onset classes can only add hits
 
 
 def test_model_has_the_paper_layer_sizes():
@@ -123,30 +137,87 @@ def test_missing_dataset_exits_2(tmp_path, capsys):
     assert "make datasets" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("bad", ["0,x", "1,1", "-1", ""])
+def test_bad_seeds_are_a_one_line_error(tmp_path, capsys, bad):
+    assert gc.main(["--data", str(tmp_path / "none"), "--seeds", bad]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --seeds")
+
+
+def test_the_piece_key_holds_the_seeds_and_the_split_is_the_same_for_every_seed():
+    (_, one), = gc.plan(["--seeds", "0"])
+    (_, three), = gc.plan(["--seeds", "0,1,2"])
+    (path, default), = gc.plan([])
+    assert path.parent.name == "gru-run-split" and default == three != one
+    rng = np.random.default_rng(0)
+    w = gc.Windows(x=rng.normal(size=(300, 10, 2)).astype(np.float32), y=rng.integers(0, 3, 300),
+                   run=np.arange(300), split=np.array(["train"] * 300))
+    assert gc.Config().split_seed == 0 and gc.Config().seeds == (0, 1, 2)
+    # the window split depends on split_seed only (today's seed-0 draw by default), never on the training seeds
+    split = gc.split_windows(w, "window", gc.Config(seeds=(3, 4)).split_seed)
+    assert all(np.array_equal(split[k], gc.split_windows(w, "window", 0)[k]) for k in split)
+    assert not np.array_equal(split["test"], gc.split_windows(w, "window", 1)["test"])
+
+
 def _tiny_sets(n_classes: int = 3) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
     w = _separable(40, n_classes, np.random.default_rng(1))
     index = gc.split_windows(w, "run", 0)
     return {k: (torch.from_numpy(w.x[v]), torch.from_numpy(w.y[v])) for k, v in index.items()}
 
 
+@pytest.mark.parametrize("model", ["gru", "lstm"])
+def test_seeds_trained_together_end_as_each_seed_trained_alone(model):
+    """The equivalence contract: a group of seeds [0, 1, 2] ends with the weights (and histories, best epochs) of
+    three groups of one seed, up to floating-point order."""
+    torch.set_num_threads(1)
+    sets = _tiny_sets()
+    cfg = gc.Config(model=model, max_epochs=3, patience=3, batch_size=16)
+    together, fits = gc.train_model(cfg, sets, 3, progress=False, verbose=False)
+    for g, seed in enumerate(cfg.seeds):
+        alone, (fit,) = gc.train_model(gc.Config(model=model, max_epochs=3, patience=3, batch_size=16, seeds=(seed,)),
+                                       sets, 3, progress=False, verbose=False)
+        assert fits[g].best_epoch == fit.best_epoch and fits[g].epochs_run == fit.epochs_run == 3
+        np.testing.assert_allclose(fits[g].history["valid_loss"], fit.history["valid_loss"], rtol=1e-5)
+        mine, theirs = together.member(g).state_dict(), alone.member(0).state_dict()
+        for name in mine:
+            torch.testing.assert_close(mine[name], theirs[name], rtol=1e-4, atol=1e-5, msg=f"{name}, seed {seed}")
+    # and the members did move apart from their initialisation, differently per seed
+    assert not torch.allclose(together.rnn1.weight_hh[0], together.rnn1.weight_hh[1])
+
+
+def test_a_member_is_the_classifier_built_under_its_seed():
+    torch.manual_seed(1)
+    ordinary = gc.RecurrentClassifier(4, 3, "gru")
+    group = gc.GroupedRecurrentClassifier.from_modules([gc.RecurrentClassifier(4, 3, "gru"), ordinary])
+    rng = torch.get_rng_state()
+    back = group.member(1)
+    assert torch.equal(torch.get_rng_state(), rng)  # member() leaves torch's global generator alone
+    assert all(torch.equal(a, b) for a, b in zip(back.state_dict().values(), ordinary.state_dict().values(),
+                                                 strict=True))
+    x = torch.randn(2, 5, 10, 4)
+    with torch.no_grad():
+        torch.testing.assert_close(group(x)[1], ordinary(x[1]), rtol=1e-5, atol=1e-6)
+
+
 def test_training_interrupted_mid_epoch_resumes_to_bit_equal_weights(tmp_path, cut_training):
     torch.set_num_threads(1)
-    sets, cfg = _tiny_sets(), gc.Config(model="gru", max_epochs=3, patience=3, batch_size=16)
-    reference, ref_history, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False)
+    sets, cfg = _tiny_sets(), gc.Config(model="gru", max_epochs=3, patience=3, batch_size=16, seeds=(0, 1))
+    reference, ref_fits = gc.train_model(cfg, sets, 3, progress=False, verbose=False)
     state, key = tmp_path / "train_state.pt", {"config_hash": "x"}
     per_epoch = -(-sets["train"][0].shape[0] // cfg.batch_size)
     # two batches into the second epoch
     with pytest.raises(RuntimeError, match="cut after"), cut_training(per_epoch + 2):
         gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, key=key)
-    assert torch.load(state, weights_only=False)["result"]["epochs_run"] == 1
-    resumed, history, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state,
-                                         resume=True, key=key)
-    assert history["valid_loss"] == ref_history["valid_loss"]
+    assert torch.load(state, weights_only=False)["epoch"] == 1
+    resumed, fits = gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, resume=True,
+                                   key=key)
+    assert [f.history["valid_loss"] for f in fits] == [f.history["valid_loss"] for f in ref_fits]
+    assert [f.resumed_from for f in fits] == [1, 1]
     for (name, a), b in zip(reference.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.equal(a, b), name
     # A state written for another key is not resumed: a fresh run starts (and still matches the reference).
-    again, _, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, resume=True,
-                                 key={"config_hash": "other"})
+    again, _ = gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, resume=True,
+                              key={"config_hash": "other"})
     assert all(torch.equal(a, b) for a, b in zip(reference.state_dict().values(), again.state_dict().values(),
                                                  strict=True))
 

@@ -17,6 +17,7 @@ Pooling, ReLU or a mean act on ``(G, B, ...)`` directly (reshape to ``(G * B, ..
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
@@ -38,6 +39,11 @@ __all__ = ["GroupedBatchNorm1d", "GroupedConv1d", "GroupedDropout", "GroupedGRU"
 
 def _stack(tensors: Sequence[torch.Tensor]) -> nn.Parameter:
     return nn.Parameter(torch.stack([t.detach() for t in tensors]).clone())
+
+
+def _untouched_rng(device: torch.device) -> contextlib.AbstractContextManager:
+    """A context whose draws (an ordinary layer's throw-away initialisation) leave torch's generators as they were."""
+    return torch.random.fork_rng(devices=[device] if device.type == "cuda" else [])
 
 
 def _same(modules: Sequence[nn.Module], *names: str) -> None:
@@ -97,8 +103,9 @@ class GroupedLinear(nn.Module):
 
     def member(self, g: int) -> nn.Linear:
         """An ordinary ``nn.Linear`` holding member g's weights (a copy)."""
-        layer = nn.Linear(self.in_features, self.out_features, bias=self.bias is not None,
-                          device=self.weight.device)
+        with _untouched_rng(self.weight.device):
+            layer = nn.Linear(self.in_features, self.out_features, bias=self.bias is not None,
+                              device=self.weight.device)
         layer.load_state_dict(member_state(self, g))
         return layer
 
@@ -149,7 +156,8 @@ class _GroupedRecurrent(nn.Module):
 
     def member(self, g: int) -> nn.RNNBase:
         """An ordinary batch-first layer (``nn.GRU`` / ``nn.LSTM``) holding member g's weights (a copy)."""
-        layer = self.ordinary(self.input_size, self.hidden_size, batch_first=True, device=self.weight_ih.device)
+        with _untouched_rng(self.weight_ih.device):
+            layer = self.ordinary(self.input_size, self.hidden_size, batch_first=True, device=self.weight_ih.device)
         layer.load_state_dict({f"{k}_l0": v for k, v in member_state(self, g).items()})
         return layer
 
@@ -413,8 +421,9 @@ class GroupedConv1d(nn.Module):
 
     def member(self, g: int) -> nn.Conv1d:
         """An ordinary ``nn.Conv1d`` holding member g's weights (a copy)."""
-        layer = nn.Conv1d(self.in_channels, self.out_channels, self.kernel_size, self.stride, self.padding,
-                          bias=self.bias is not None, device=self.weight.device)
+        with _untouched_rng(self.weight.device):
+            layer = nn.Conv1d(self.in_channels, self.out_channels, self.kernel_size, self.stride, self.padding,
+                              bias=self.bias is not None, device=self.weight.device)
         layer.load_state_dict(member_state(self, g))
         return layer
 

@@ -10,8 +10,16 @@ Split protocols (``--split``):
     run     every window of a run on one side, from the runs' train/valid/test masks in the shards (default: the
             honest protocol, test runs are unseen trajectories).
     window  windows drawn independently: stratified 80/20, then 20 % of training held out for validation (what
-            the paper describes). Overlapping windows of one run then sit on both sides.
+            the paper describes), drawn once with ``--split-seed`` (default 0) whatever the training seeds, so
+            every seed sees the same split (our choice: the paper gives one random split). Overlapping windows of
+            one run then sit on both sides.
     both    run both and write a comparison; the gap measures how much overlapping windows inflate the score.
+
+Seeds (``--seeds``, default 0,1,2): one piece trains one model per seed, together (``training.grouped``: the
+members stacked in every op, each with its own initialisation under ``torch.manual_seed(seed)``, its own shuffling
+generator seeded by its seed and its own early stopping), which costs about what one model trained alone costs and
+ends with the weights each seed would reach alone (up to floating-point order). The metrics are each seed's and
+their mean and sample standard deviation.
 
 ``--inputs all`` adds the channels of the shards' joint-torque and joint-velocity groups (``tau``, ``qd``) to the
 paper's inputs.
@@ -21,6 +29,7 @@ its last finished epoch and skips a piece whose metrics.json is current (``train
 Examples:
     python -m training.gru_classifier                       # GRU, run split, data/staubli_tx60
     python -m training.gru_classifier --model lstm --split both
+    python -m training.gru_classifier --seeds 0                # one seed
     python -m training.gru_classifier --data /tmp/d/staubli_tx60 --max-epochs 2 --out /tmp/results
 """
 
@@ -43,7 +52,7 @@ from dtsim.data import ShardDataset, window_labels
 from dtsim.storage import versions
 from dtsim.storage.manifest import check_study_dataset, check_study_output
 from dtsim.storage.shards import load_manifest, read_header, shard_paths
-from training import pieces
+from training import grouped, pieces
 from training.gru_classifier.metrics import _grouped_accuracy, _location_accuracy, score_predictions, write_summary
 from training.gru_classifier.paper import PAPER
 from training.plots import confusion_matrix_png, training_curves_png
@@ -67,7 +76,8 @@ class Config:
     max_epochs: int = 100
     patience: int = 10
     learning_rate: float = 1e-3  # Keras Adam default (the paper gives none)
-    seed: int = 0
+    seeds: tuple[int, ...] = (0, 1, 2)  # one model per seed (initialisation, shuffling), trained together
+    split_seed: int = 0  # the window split's draw, the same for every seed
     threads: int = 1  # torch threads, 0: every core (one is faster than two for these small layers, measured)
     inputs: str = "default"
     device: str = "auto"
@@ -87,6 +97,12 @@ class Config:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be at least {low}")
         if not 0.5 <= self.purity <= 1.0:
             raise ValueError(f"purity={self.purity!r} is out of range [0.5, 1]")
+        object.__setattr__(self, "seeds", tuple(self.seeds))
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or any(
+                not isinstance(s, int) or s < 0 for s in self.seeds):
+            raise ValueError(f"seeds={self.seeds!r} must be distinct non-negative integers, at least one")
+        if self.split_seed < 0:
+            raise ValueError(f"split_seed={self.split_seed!r} must be at least 0")
 
 
 # ------------------------------------------------------------------------------------------------ data
@@ -195,61 +211,124 @@ class RecurrentClassifier(nn.Module):
         return self.head(y[:, -1])
 
 
-def _evaluate(model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch: int = 4096) -> tuple[float, np.ndarray]:
-    """Mean cross-entropy and predicted classes (a numpy array) over a whole set, on the set's device."""
+class GroupedRecurrentClassifier(nn.Module):
+    """G :class:`RecurrentClassifier` stacked on a leading member axis (``training.grouped``), one per seed.
+
+    Input (G, B, window, n_features) -> logits (G, B, n_classes); member g's logits are its classifier's on its own
+    windows. Build it with :meth:`from_modules` from ordinary classifiers (their initialisation kept exactly);
+    :meth:`member` gives one back.
+    """
+
+    def __init__(self, n_features: int, n_classes: int, cell: str = "gru", hidden: tuple[int, int] = (64, 32),
+                 dense: int = 64, groups: int = 1):
+        super().__init__()
+        self.sizes = {"n_features": n_features, "n_classes": n_classes, "cell": cell, "hidden": tuple(hidden),
+                      "dense": dense}
+        self.groups = groups
+        rnn = {"gru": grouped.GroupedGRU, "lstm": grouped.GroupedLSTM}[cell]
+        self.rnn1 = rnn(n_features, hidden[0], groups)
+        self.rnn2 = rnn(hidden[0], hidden[1], groups)
+        self.head = nn.Sequential(grouped.GroupedLinear(hidden[1], dense, groups), nn.ReLU(),
+                                  grouped.GroupedLinear(dense, n_classes, groups))
+
+    @classmethod
+    def from_modules(cls, models: list[RecurrentClassifier]) -> GroupedRecurrentClassifier:
+        """The classifiers stacked, member g = ``models[g]`` (weights copied, on their device)."""
+        first = models[0]
+        cell = "lstm" if isinstance(first.rnn1, nn.LSTM) else "gru"
+        out = cls(first.rnn1.input_size, first.head[2].out_features, cell,
+                  (first.rnn1.hidden_size, first.rnn2.hidden_size), first.head[0].out_features, len(models))
+        rnn = type(out.rnn1)
+        out.rnn1 = rnn.from_modules([m.rnn1 for m in models])
+        out.rnn2 = rnn.from_modules([m.rnn2 for m in models])
+        out.head = nn.Sequential(grouped.GroupedLinear.from_modules([m.head[0] for m in models]), nn.ReLU(),
+                                 grouped.GroupedLinear.from_modules([m.head[2] for m in models]))
+        return out
+
+    def member(self, g: int) -> RecurrentClassifier:
+        """An ordinary classifier holding member g's weights (a copy, on this model's device)."""
+        with torch.random.fork_rng(devices=[]):  # its throw-away initialisation leaves torch's generator as it was
+            model = RecurrentClassifier(**self.sizes)
+        model.rnn1, model.rnn2 = self.rnn1.member(g), self.rnn2.member(g)
+        model.head[0], model.head[2] = self.head[0].member(g), self.head[2].member(g)
+        return model.train(self.training)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits (G, B, n_classes) of each member's batch of windows (G, B, window, n_features)."""
+        y, _ = self.rnn1(x)
+        y, _ = self.rnn2(y)
+        return self.head(y[:, :, -1])
+
+
+def _evaluate(model: GroupedRecurrentClassifier, x: torch.Tensor, y: torch.Tensor, batch: int = 4096
+              ) -> tuple[list[float], np.ndarray]:
+    """Each member's mean cross-entropy and predicted classes ((G, n) numpy array) over one set, on its device."""
     model.eval()
-    loss, predictions = torch.zeros((), device=x.device), []
+    groups = model.groups
+    loss, predictions = torch.zeros(groups, device=x.device), []
     with torch.no_grad():
         for start in range(0, x.shape[0], batch):
-            logits = model(x[start:start + batch])
-            loss += nn.functional.cross_entropy(logits, y[start:start + batch], reduction="sum")
-            predictions.append(logits.argmax(dim=1))
-    predicted = torch.cat(predictions).cpu().numpy() if predictions else np.empty(0, int)
-    return float(loss) / max(1, x.shape[0]), predicted
+            xb, yb = x[start:start + batch], y[start:start + batch]
+            logits = model(xb.expand(groups, *xb.shape))
+            loss += nn.functional.cross_entropy(logits.flatten(0, 1), yb.repeat(groups), reduction="none"
+                                                ).view(groups, -1).sum(1)
+            predictions.append(logits.argmax(dim=2))
+    predicted = torch.cat(predictions, dim=1).cpu().numpy() if predictions else np.empty((groups, 0), int)
+    return (loss / max(1, x.shape[0])).tolist(), predicted
 
 
 def train_model(cfg: Config, sets: dict[str, tuple[torch.Tensor, torch.Tensor]], n_classes: int,
                 progress: bool = True, verbose: bool = True, state_path: Path | None = None, resume: bool = False,
-                key: dict | None = None) -> tuple[nn.Module, dict[str, list[float]], int]:
-    """Train with early stopping on the validation loss; returns (best model, history, best epoch).
+                key: dict | None = None) -> tuple[GroupedRecurrentClassifier, list[pieces.FitResult]]:
+    """Train one classifier per seed of ``cfg.seeds``, together; returns (the grouped model, one result per seed).
 
-    The sets' tensors may live on any device; the model is built on theirs. The training state goes to
-    ``state_path`` after every epoch (``training.pieces.fit``) and ``resume`` continues it. ``progress`` shows a
-    tqdm bar per epoch; ``verbose`` prints one summary line per epoch to stderr.
+    Member g is the ``RecurrentClassifier`` built under ``torch.manual_seed(cfg.seeds[g])``, shuffled by its own
+    generator seeded by that seed, early-stopped on its own validation loss (``training.grouped.fit_group``); the
+    returned model holds each member's best weights. The sets' tensors may live on any device; the model is built
+    on theirs. The training state goes to ``state_path`` after every epoch and ``resume`` continues it.
+    ``progress`` shows a tqdm bar per epoch; ``verbose`` prints one summary line per epoch to stderr.
     """
-    torch.manual_seed(cfg.seed)
     x_train, y_train = sets["train"]
     device = x_train.device
-    model = RecurrentClassifier(x_train.shape[2], n_classes, cfg.model).to(device)
-    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
-    shuffle = torch.Generator().manual_seed(cfg.seed)
+    members = []
+    for seed in cfg.seeds:
+        torch.manual_seed(seed)
+        members.append(RecurrentClassifier(x_train.shape[2], n_classes, cfg.model))
+    model = GroupedRecurrentClassifier.from_modules(members).to(device)
+    groups = model.groups
+    # fused: one kernel per parameter; Adam is elementwise, so the members stay independent
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, fused=True)
+    shuffles = [torch.Generator().manual_seed(seed) for seed in cfg.seeds]
     n = x_train.shape[0]
 
-    def train_epoch(epoch: int) -> dict[str, float]:
-        total = torch.zeros((), dtype=torch.float64, device=device)
-        correct = torch.zeros((), dtype=torch.int64, device=device)
-        for idx in tqdm(pieces.batches(n, cfg.batch_size, shuffle, device), desc=f"{cfg.model} epoch {epoch}",
-                        unit="batch", leave=False, disable=not progress, mininterval=1.0):
-            xb, yb = x_train[idx], y_train[idx]
+    def train_epoch(epoch: int) -> dict[str, torch.Tensor]:
+        total = torch.zeros(groups, dtype=torch.float64, device=device)
+        correct = torch.zeros(groups, dtype=torch.int64, device=device)
+        order = torch.stack([torch.randperm(n, generator=s) for s in shuffles]).to(device)  # (G, n), as DataLoader
+        for idx in tqdm(order.split(cfg.batch_size, dim=1), desc=f"{cfg.model} epoch {epoch}", unit="batch",
+                        leave=False, disable=not progress, mininterval=1.0):
+            xb, yb = x_train[idx], y_train[idx]  # (G, b, window, features), (G, b): each member's own batch
             logits = model(xb)
-            loss = nn.functional.cross_entropy(logits, yb)
+            each = nn.functional.cross_entropy(logits.flatten(0, 1), yb.flatten(), reduction="none").view(groups, -1)
             optimiser.zero_grad(set_to_none=True)
-            loss.backward()
+            each.sum().div(idx.shape[1]).backward()  # the sum of the members' mean losses
             optimiser.step()
             with torch.no_grad():  # summed on the device: no host sync per batch
-                total += loss.detach() * idx.numel()
-                correct += (logits.argmax(dim=1) == yb).sum()
-        return {"train_loss": float(total) / n, "train_accuracy": int(correct) / n}
+                total += each.detach().sum(1)
+                correct += (logits.argmax(dim=2) == yb).sum(1)
+        return {"train_loss": total / n, "train_accuracy": correct.double() / n}
 
-    def validate() -> dict[str, float]:
+    def validate() -> dict[str, list[float]]:
         valid_loss, valid_pred = _evaluate(model, *sets["valid"])
-        return {"valid_loss": valid_loss,
-                "valid_accuracy": float((valid_pred == sets["valid"][1].cpu().numpy()).mean())}
+        truth = sets["valid"][1].cpu().numpy()
+        return {"valid_loss": valid_loss, "valid_accuracy": (valid_pred == truth).mean(axis=1).tolist()}
 
-    fitted = pieces.fit(model, optimiser, train_epoch, validate, max_epochs=cfg.max_epochs, patience=cfg.patience,
-                        generators={"shuffle": shuffle}, state_path=state_path, resume=resume, key=key,
-                        label=cfg.model if verbose else "")
-    return model, fitted.history, fitted.best_epoch
+    fitted = grouped.fit_group(model, optimiser, train_epoch, validate, groups=groups, max_epochs=cfg.max_epochs,
+                               patience=cfg.patience,
+                               generators={f"shuffle_seed{s}": g for s, g in zip(cfg.seeds, shuffles, strict=True)},
+                               state_path=state_path, resume=resume, key=key,
+                               label=f"{cfg.model} seeds {','.join(map(str, cfg.seeds))}" if verbose else "")
+    return model, fitted
 
 
 # ------------------------------------------------------------------------------------------------ study
@@ -261,20 +340,35 @@ def piece_name(cfg: Config) -> str:
 
 
 def piece_key(cfg: Config) -> dict:
-    """The piece key of one (model, split, inputs) training: config hash and the dataset's manifest sha256."""
+    """The piece key of one (model, split, inputs) training: config hash (seeds included) and the manifest sha256."""
     return pieces.piece_key(asdict(cfg), {"staubli_tx60": cfg.data})
 
 
-def run_study(cfg: Config, windows: Windows, header: dict, progress: bool = True, resume: bool = False) -> dict:
-    """Train and evaluate one model under one split protocol (one piece); write metrics, figures and checkpoint.
+def checkpoint_name(seed: int) -> str:
+    """The checkpoint file of one seed's classifier in a piece's folder."""
+    return f"checkpoint-seed{seed}.pt"
 
-    The training state goes to ``<piece>/train_state.pt`` after every epoch; ``resume`` continues it.
+
+def _mean_std(values: list[dict[str, float]]) -> tuple[dict[str, float], dict[str, float | None]]:
+    """Mean and sample standard deviation (ddof=1; None for one seed) of every field over the seeds."""
+    mean = {k: float(np.mean([v[k] for v in values])) for k in values[0]}
+    std = {k: float(np.std([v[k] for v in values], ddof=1)) if len(values) > 1 else None for k in values[0]}
+    return mean, std
+
+
+def run_study(cfg: Config, windows: Windows, header: dict, progress: bool = True, resume: bool = False) -> dict:
+    """Train and evaluate one model under one split protocol, one member per seed (one piece).
+
+    Writes ``metrics.json`` (every seed's metrics, their mean and sample std), the figures (the confusion matrix
+    summed over the seeds, one training-curve figure per seed) and one checkpoint per seed (an ordinary
+    ``RecurrentClassifier`` state dict, :func:`checkpoint_name`). The training state goes to
+    ``<piece>/train_state.pt`` after every epoch; ``resume`` continues it.
     """
     out = Path(cfg.out) / piece_name(cfg)
     out.mkdir(parents=True, exist_ok=True)
     device = pieces.resolve_device(cfg.device)
     key = piece_key(cfg)
-    index = split_windows(windows, cfg.split, cfg.seed)
+    index = split_windows(windows, cfg.split, cfg.split_seed)
     n_features = windows.x.shape[2]
     scaler = StandardScaler().fit(windows.x[index["train"]].reshape(-1, n_features))
 
@@ -287,44 +381,64 @@ def run_study(cfg: Config, windows: Windows, header: dict, progress: bool = True
     classes = header["classes"]
     names = [c["name"] for c in classes]
     started = time.perf_counter()
-    model, history, best_epoch = train_model(cfg, sets, len(classes), progress, state_path=out / pieces.STATE_FILE,
-                                             resume=resume, key=key)
+    model, fitted = train_model(cfg, sets, len(classes), progress, state_path=out / pieces.STATE_FILE,
+                                resume=resume, key=key)
     evaluated = time.perf_counter()
     _, predicted = _evaluate(model, *sets["test"])
-    scored = score_predictions(sets["test"][1].cpu().numpy(), predicted, names)
-    metrics, matrix = scored["metrics"], scored["confusion_matrix"]
+    truth = sets["test"][1].cpu().numpy()
     manifest = load_manifest(Path(cfg.data))
+    version = {"torch": torch.__version__, **versions.git_state()}
+    per_seed, matrices = [], []
+    for g, (seed, fit) in enumerate(zip(cfg.seeds, fitted, strict=True)):
+        scored = score_predictions(truth, predicted[g], names)
+        matrices.append(scored["confusion_matrix"])
+        per_seed.append({
+            "seed": seed, "metrics": scored["metrics"], "best_epoch": fit.best_epoch, "epochs_run": fit.epochs_run,
+            "stopped_early": fit.stopped_early, "train_seconds": fit.train_seconds, "history": fit.history,
+            "per_class": scored["per_class"], "confusion_matrix": scored["confusion_matrix"].tolist(),
+            "fault_location_accuracy": _location_accuracy(scored["confusion_matrix"], classes),
+            "per_joint_accuracy": _grouped_accuracy(scored["confusion_matrix"], classes, "joint"),
+            "per_onset_accuracy": _grouped_accuracy(scored["confusion_matrix"], classes, "onset_time"),
+        })
+        torch.save({
+            "model_state": {k: v.cpu() for k, v in model.member(g).state_dict().items()},
+            "model": {"n_features": n_features, "n_classes": len(classes), "cell": cfg.model}, "seed": seed,
+            "config": asdict(cfg), "inputs": header["inputs"], "classes": classes,
+            "scaler_mean": scaler.mean_, "scaler_scale": scaler.scale_,
+            "dataset_sha256": {s["file"]: s["sha256"] for s in manifest["shards"]},
+            "dataset_config": manifest["config"], "versions": version,
+        }, out / checkpoint_name(seed))
+    metrics, metrics_std = _mean_std([s["metrics"] for s in per_seed])
+    matrix = np.sum(matrices, axis=0)
+    train_seconds = max(f.train_seconds for f in fitted)  # the group's epochs, every sitting
     result = {
-        "model": cfg.model, "split": cfg.split, "metrics": metrics, "paper": PAPER[cfg.model],
-        "per_class": scored["per_class"], "confusion_matrix": matrix.tolist(),
-        "fault_location_accuracy": _location_accuracy(matrix, classes),
-        "per_joint_accuracy": _grouped_accuracy(matrix, classes, "joint"),
-        "per_onset_accuracy": _grouped_accuracy(matrix, classes, "onset_time"),
+        "model": cfg.model, "split": cfg.split, "seeds": per_seed, "metrics": metrics, "metrics_std": metrics_std,
+        "paper": PAPER[cfg.model], "n_test": int(index["test"].size),
+        "confusion_matrix_summed": matrix.tolist(),
+        "fault_location_accuracy": float(np.mean([s["fault_location_accuracy"] for s in per_seed])),
+        "per_joint_accuracy": _mean_std([s["per_joint_accuracy"] for s in per_seed])[0],
+        "per_onset_accuracy": _mean_std([s["per_onset_accuracy"] for s in per_seed])[0],
         "windows": {k: int(v.size) for k, v in index.items()},
         "runs": {k: int(np.unique(windows.run[v]).size) for k, v in index.items()},
-        "epochs_run": len(history["train_loss"]), "best_epoch": best_epoch,
-        "train_seconds": float(sum(history["seconds"])), "wall_s_this_sitting": time.perf_counter() - started,
-        "wall_s": float(sum(history["seconds"])) + time.perf_counter() - evaluated,
-        "history": history, "config": asdict(cfg), "inputs": header["inputs"], "piece": key,
-        "device": pieces.device_record(device),
+        "epochs_run": max(f.epochs_run for f in fitted), "train_seconds": train_seconds,
+        "wall_s_this_sitting": time.perf_counter() - started,
+        "wall_s": train_seconds + time.perf_counter() - evaluated,
+        "config": asdict(cfg), "inputs": header["inputs"], "piece": key, "device": pieces.device_record(device),
         "dataset": {"path": cfg.data, "root_seed": manifest["root_seed"], "n_runs": manifest["n_runs"],
                     "config": manifest["config"]},
-        "versions": {"torch": torch.__version__, **versions.git_state()},
+        "versions": version,
     }
-    title = (f"{cfg.model.upper()}, {cfg.split} split{', all inputs' if cfg.inputs == 'all' else ''}: accuracy "
-             f"{metrics['accuracy']:.3f}, macro-F1 {metrics['macro_f1']:.3f}")
-    confusion_matrix_png(matrix, names, out / "confusion_matrix.png", title)
-    training_curves_png(history, out / "training_curves.png", title, metrics["accuracy"])
-    torch.save({
-        "model_state": {k: v.cpu() for k, v in model.state_dict().items()},
-        "model": {"n_features": n_features, "n_classes": len(classes), "cell": cfg.model},
-        "config": asdict(cfg), "inputs": header["inputs"], "classes": classes,
-        "scaler_mean": scaler.mean_, "scaler_scale": scaler.scale_,
-        "dataset_sha256": {s["file"]: s["sha256"] for s in manifest["shards"]},
-        "dataset_config": manifest["config"], "versions": result["versions"],
-    }, out / "checkpoint.pt")
+    what = f"{cfg.model.upper()}, {cfg.split} split{', all inputs' if cfg.inputs == 'all' else ''}"
+    spread = "" if metrics_std["accuracy"] is None else f" ± {metrics_std['accuracy']:.3f}"
+    confusion_matrix_png(matrix, names, out / "confusion_matrix.png",
+                         f"{what}, {len(cfg.seeds)} seed(s) summed: accuracy {metrics['accuracy']:.3f}{spread}")
+    for entry in per_seed:
+        training_curves_png(entry["history"], out / f"training_curves-seed{entry['seed']}.png",
+                            f"{what}, seed {entry['seed']}: accuracy {entry['metrics']['accuracy']:.3f}",
+                            entry["metrics"]["accuracy"])
     pieces.write_json(out / "metrics.json", result)  # last: its presence marks the piece finished
-    print(f"{cfg.model} ({cfg.split} split): accuracy {metrics['accuracy']:.4f}, macro-F1 {metrics['macro_f1']:.4f} "
+    print(f"{cfg.model} ({cfg.split} split, seeds {','.join(map(str, cfg.seeds))}): accuracy "
+          f"{metrics['accuracy']:.4f}{spread}, macro-F1 {metrics['macro_f1']:.4f} "
           f"(paper {cfg.model.upper()}: accuracy {PAPER[cfg.model]['accuracy']:.4f}) -> {out}")
     return result
 
@@ -340,7 +454,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-epochs", type=int, default=defaults.max_epochs)
     parser.add_argument("--patience", type=int, default=defaults.patience)
     parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--seeds", default=",".join(map(str, defaults.seeds)),
+                        help="comma-separated seeds, one model each, trained together (default: %(default)s)")
+    parser.add_argument("--split-seed", type=int, default=defaults.split_seed,
+                        help="seed of the window split's draw, the same for every seed (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=defaults.threads, help="torch CPU threads (0: every core)")
     parser.add_argument("--inputs", default=defaults.inputs, choices=("default", "all"),
                         help="default: the paper's inputs (joint angles, end-effector position); all: those plus the "
@@ -352,11 +469,22 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``--seeds 0,1,2`` as a tuple (ValueError, one line, for anything but distinct non-negative integers)."""
+    try:
+        seeds = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: give comma-separated non-negative integers, e.g. 0,1,2") from None
+    if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {text!r}: give distinct non-negative integers, e.g. 0,1,2")
+    return seeds
+
+
 def _configs(args: argparse.Namespace, check_inputs: bool = True) -> list[Config]:
     """One Config per split protocol asked for (ValueError for bad values or, when checked, a missing dataset)."""
     cfg = Config(data=args.data, out=args.out, model=args.model, split=args.split, max_epochs=args.max_epochs,
-                 patience=args.patience, batch_size=args.batch_size, seed=args.seed, threads=args.threads,
-                 inputs=args.inputs, device=args.device)
+                 patience=args.patience, batch_size=args.batch_size, seeds=parse_seeds(args.seeds),
+                 split_seed=args.split_seed, threads=args.threads, inputs=args.inputs, device=args.device)
     if check_inputs:
         check_study_dataset(Path(cfg.data), ("staubli_tx60",))  # the TX60's dataset, complete (else one line, exit 2)
         check_study_output(Path(cfg.out))  # before any training starts

@@ -1,7 +1,7 @@
 """Scores and the summary table of the TX60 classifier (``training.gru_classifier``).
 
 Per-class and averaged scikit-learn scores, accuracies grouped by the faulty joint or by the onset instant, and
-``summary.md`` (ours beside the paper's Table 2 and section 5.4).
+``summary.md`` (ours, mean ± std over the seeds, beside the paper's Table 2 and section 5.4).
 """
 
 from __future__ import annotations
@@ -72,6 +72,12 @@ def _breakdown(found: list[tuple[str, dict]]) -> str:
     return text
 
 
+def _cell(m: dict, metric: str) -> str:
+    """``mean ± std`` of one metric over a piece's seeds (the mean alone for one seed)."""
+    std = m.get("metrics_std", {}).get(metric)
+    return f"{m['metrics'][metric]:.4f}" + ("" if std is None else f" ± {std:.4f}")
+
+
 def write_summary(out: Path) -> Path:
     """Collect every ``*/metrics.json`` under ``out`` into ``summary.md`` (ours beside the paper's) and return it."""
     rows, found = [], []
@@ -80,23 +86,27 @@ def write_summary(out: Path) -> Path:
         paper = m["paper"]
         model = m["model"].upper() + (" (all inputs)" if m["config"].get("inputs") == "all" else "")
         found.append((model, m))
+        seeds = m["seeds"]
+        epochs = "/".join(str(s["epochs_run"]) for s in seeds) + " (" + "/".join(str(s["best_epoch"]) for s in seeds)
         rows.append(
-            f"| {model} | {m['split']} | {m['metrics']['accuracy']:.4f} | {m['metrics']['macro_f1']:.4f} "
-            f"| {m['metrics']['weighted_f1']:.4f} | {paper['accuracy']:.4f} | "
+            f"| {model} | {m['split']} | {','.join(str(s['seed']) for s in seeds)} | {_cell(m, 'accuracy')} "
+            f"| {_cell(m, 'macro_f1')} | {_cell(m, 'weighted_f1')} | {paper['accuracy']:.4f} | "
             f"{'–' if paper['macro_f1'] is None else format(paper['macro_f1'], '.4f')} "
             f"| {m.get('fault_location_accuracy', float('nan')):.4f} "
-            f"| {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']} | {m['epochs_run']} "
-            f"({m['best_epoch']}) | {m['train_seconds'] / 60:.1f} |"
+            f"| {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']} | {epochs}) "
+            f"| {m['train_seconds'] / 60:.1f} |"
         )
     text = (
         "# TX60 fault classifier: ours beside the paper's\n\n"
         "The paper (Hnaïen et al., Table 2 and section 5.4) split windows with a stratified 80/20 split, i.e. like our "
-        "`window` protocol; `run` keeps every window of a run on one side.\n\n"
-        "| model | split | accuracy | macro-F1 | weighted-F1 | paper accuracy | paper macro-F1 | faulty-joint accuracy "
-        "| windows train/valid/test | epochs (best) | training min |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+        "`window` protocol; `run` keeps every window of a run on one side. Each piece trains one model per seed "
+        "(initialisation and shuffling; the split is the same for every seed): ours is the mean ± the sample standard "
+        "deviation over the seeds, the breakdowns below are means over the seeds.\n\n"
+        "| model | split | seeds | accuracy | macro-F1 | weighted-F1 | paper accuracy | paper macro-F1 "
+        "| faulty-joint accuracy | windows train/valid/test | epochs per seed (best) | training min (all seeds) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
         "Faulty-joint accuracy counts a window as right when the locked joint (or nominal) is right, whatever the "
-        "onset instant.\n" + _breakdown(found)
+        "onset instant (mean over the seeds).\n" + _breakdown(found)
     )
     (out / "summary.md").write_text(text)
     return out / "summary.md"

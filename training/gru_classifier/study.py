@@ -1,8 +1,9 @@
 """The TX60 classifier as a study (``training.studies``): its pieces, summary rows and report section.
 
 Six pieces, one per (model, split, inputs): the paper's GRU and LSTM under the window split (the paper's) and the
-run split, and the GRU with every input family (``--inputs all``) under both. Rows: every metric of Table 2 for each
-piece, the paper's figure beside it (none for ``--inputs all``, which the paper did not run).
+run split, and the GRU with every input family (``--inputs all``) under both; each piece trains seeds 0, 1 and 2
+together. Rows: every metric of Table 2 for each piece, ``ours`` the mean over the seeds and ``ours_std`` their
+sample standard deviation, the paper's figure beside it (none for ``--inputs all``, which the paper did not run).
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ def rows(folder: Path) -> list[dict[str, Any]]:
             if m is None:
                 out.append(summary.row(NAME, experiment, model, metric, paper=paper))
                 continue
-            out.append(summary.row(NAME, experiment, model, metric, m["metrics"][metric], None, paper,
+            out.append(summary.row(NAME, experiment, model, metric, m["metrics"][metric],
+                                   m.get("metrics_std", {}).get(metric), paper,
                                    summary.settings_of(m["config"], SETTINGS), summary.device_text(m.get("device")),
                                    m.get("wall_s", m.get("train_seconds"))))
     return out
