@@ -125,6 +125,9 @@ def test_grouped_dropout_mask_of_a_member_comes_only_from_its_generator():
     assert 0.6 < kept < 0.8 and torch.allclose(y[y > 0], torch.tensor(1 / 0.7))
     layer.eval()
     assert torch.equal(layer(x), x)
+    again = grouped.GroupedDropout.from_modules([nn.Dropout(0.3)] * G,
+                                                [torch.Generator().manual_seed(s) for s in (5, 6, 7)])
+    assert torch.equal(again(x), y) and isinstance(again.member(0), nn.Dropout)
 
 
 def _regression(groups: int, seed: int = 0):

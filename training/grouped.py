@@ -4,7 +4,8 @@ Every layer here holds the parameters of G ordinary layers stacked on a first ax
 ``(G, B, ...)`` (batch-first, member axis first): member g's output depends only on member g's input and weights,
 so one op does the work of G and the per-op overhead (Python, dispatch, autograd) is paid once for G models.
 ``from_modules`` stacks G ordinary layers (a member's initialisation is exactly the ordinary layer's) and
-``member(g)`` gives an ordinary layer holding member g's weights (checkpoints, inference, efficiency measures).
+``member(g)`` gives an ordinary layer holding a copy of member g's weights (checkpoints, inference, efficiency
+measures; building it leaves torch's random generators as they were).
 
 :func:`fit_group` trains such a model like ``training.pieces.fit`` with per-member early stopping. The loss to
 backpropagate is the sum over members of each member's own mean loss: member g's gradient is then exactly its own
@@ -520,6 +521,14 @@ class GroupedDropout(nn.Module):
         for g, generator in enumerate(self.generators):
             keep[g].bernoulli_(1.0 - self.p, generator=generator)
         return x * keep.div_(1.0 - self.p)
+
+    @classmethod
+    def from_modules(cls, modules: Sequence[nn.Dropout], generators: Sequence[torch.Generator]) -> GroupedDropout:
+        """G ordinary ``nn.Dropout`` of one probability, member g's masks drawn from ``generators[g]``."""
+        _same(modules, "p")
+        if len(generators) != len(modules):
+            raise ValueError(f"from_modules: {len(generators)} generators for {len(modules)} dropout layers")
+        return cls(modules[0].p, generators)
 
     def member(self, g: int) -> nn.Dropout:
         """An ordinary ``nn.Dropout(p)`` (its masks come from torch's global generator)."""
