@@ -76,6 +76,7 @@ def test_classifier_trains_a_few_steps_and_writes_its_results(tiny_datasets, tmp
     out = tmp_path / f"{model}-run-split"
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["epochs_run"] == 2 and [s["seed"] for s in metrics["seeds"]] == [0, 4]
+    assert metrics["best_epoch"] == [s["best_epoch"] for s in metrics["seeds"]]
     for entry in metrics["seeds"]:
         assert entry["epochs_run"] == 2 and entry["best_epoch"] in (1, 2)
         assert entry["history"]["train_loss"][1] < entry["history"]["train_loss"][0]
@@ -208,7 +209,8 @@ def test_training_interrupted_mid_epoch_resumes_to_bit_equal_weights(tmp_path, c
     # two batches into the second epoch
     with pytest.raises(RuntimeError, match="cut after"), cut_training(per_epoch + 2):
         gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, key=key)
-    assert torch.load(state, weights_only=False)["epoch"] == 1
+    saved = torch.load(state, weights_only=False)
+    assert saved["epoch"] == saved["result"]["epochs_run"] == 1  # result: what the report's progress line reads
     resumed, fits = gc.train_model(cfg, sets, 3, progress=False, verbose=False, state_path=state, resume=True,
                                    key=key)
     assert [f.history["valid_loss"] for f in fits] == [f.history["valid_loss"] for f in ref_fits]

@@ -674,7 +674,9 @@ def _save_state(path: Path, model: nn.Module, optimiser: torch.optim.Optimizer,
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(path.name + ".partial")
-    torch.save({"key": key, "groups": groups, "epoch": epoch, "active": active, "model": model.state_dict(),
+    torch.save({"key": key, "groups": groups, "epoch": epoch, "active": active,
+                "result": {"epochs_run": epoch},  # the group's progress, where fit's state has it (the report reads it)
+                "model": model.state_dict(),
                 "optimiser": optimiser.state_dict(), "rng": pieces.rng_state(generators), "best": best,
                 "results": [{k: getattr(r, k) for k in FitResult.__dataclass_fields__} for r in results]}, partial)
     partial.replace(path)
