@@ -7,9 +7,9 @@ epoch and an interrupted training resumes to the same weights.
 that measured faster than training the seeds as one seed-grouped model (``training.lstm_twin.grouped.train_group``).
 At 256 units and batch 64 the fused ``nn.LSTM`` runs near the CPU's arithmetic limit, so grouping saves no per-op
 overhead worth having, and the grouped LSTM's Python loop over the 30 steps costs more than it saves. One epoch at
-one torch thread, ``python -m training.lstm_twin.grouped --batches 100`` on the project's 2-core AMD EPYC VM (1-min
-load about 5 from other work): one seed 228 ms per batch, three seeds in sequence 673 ms, three seeds grouped
-1,068 ms (at 60 batches, load 4: 195, 583 and 1,110 ms).
+one torch thread, ``python -m training.lstm_twin.grouped --batches 100 --mode grouped --mode sequential --mode one``
+on the project's 2-core AMD EPYC VM (1-min load about 3 from other work): three seeds grouped 540 ms per batch,
+three seeds in sequence 246 ms, one seed 79 ms; under heavier load (about 5) 1,068, 673 and 228 ms.
 """
 
 from __future__ import annotations
