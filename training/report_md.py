@@ -152,18 +152,21 @@ def _code(piece: Piece, found: list[dict[str, Any]], root: Path, quick: bool) ->
 
 
 def _in_progress(piece: Piece, root: Path, quick: bool) -> str | None:
-    """"in progress (N epochs)" when a training state lies beside the piece's metrics file, else None."""
+    """"in progress (N epochs)" when a training state of the piece lies in its folder, else None."""
     import torch
 
     from training import pieces
 
     for path, _ in planned(piece, root, quick) or []:
-        state = path.parent / pieces.STATE_FILE
-        if state.exists():
+        # beside it, or, in a piece's own folder, in a seed's or fold's folder
+        states = path.parent.rglob(pieces.STATE_FILE) if path.name == "metrics.json" else [path.parent /
+                                                                                          pieces.STATE_FILE]
+        for state in sorted(s for s in states if s.exists()):
             try:
-                epochs = torch.load(state, map_location="cpu", weights_only=False)["result"]["epochs_run"]
+                saved = torch.load(state, map_location="cpu", weights_only=False)["result"]
             except (OSError, RuntimeError, KeyError, EOFError):
                 continue
+            epochs = saved["epochs_run"] if isinstance(saved, dict) else max(r["epochs_run"] for r in saved)
             return f"in progress ({epochs} epoch{'' if epochs == 1 else 's'} done)"
     return None
 

@@ -108,7 +108,8 @@ class Config:
         unused = [fields[d] for d in paths if d not in uses[experiment]]
         only_real = () if experiment == "real" else ("folds", "finetune")
         ignore = (*pieces.NON_SEMANTIC, "experiment", "from_checkpoint", *unused, *only_real)
-        datasets = {d: paths[d] for d in uses[experiment]}
+        names = {"sim": "armpi_fpv", "stall": "armpi_fpv_stall", "real_eq1": "armpi_real_eq1", "real": "armpi_real"}
+        datasets = {names[d]: paths[d] for d in uses[experiment]}  # by their folder names under data/
         if seed is not None:
             return {"experiment": experiment, "seed": seed,
                     **pieces.piece_key(asdict(self), datasets, (*ignore, "seeds"))}

@@ -10,7 +10,9 @@ In every row ``ours`` is the mean over seeds and ``ours_std`` the sample std (dd
 seed). A real_motor6 per-run F1 row is the mean over seeds of each seed's per-run F1 mean (over the faulty runs,
 and folds for the real-trained twins) and its std over seeds; the spread over runs of each seed lives in the
 metrics file (``per_seed[].settings[].per_run_f1``). A metric undefined for every seed (precision with no alarm)
-has ``ours`` None. A metrics file written before the seeds (one seed, no ``per_seed``) reads as one seed.
+has ``ours`` None and its reason in ``note``. ``n``: the scored test samples (events for event recall; of the first
+seed, all seeds score the same), or the faulty runs of a real setting. A metrics file written before the seeds
+(one seed, no ``per_seed``) reads as one seed.
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ REAL_SOURCES = {"held-out normal fold": "real_trained", "sim validation set": "s
                 "real normal runs (all)": "sim_trained_real_threshold", "fine-tuned": "finetuned"}
 #: Mode names of metrics files written before the paper's rule existed.
 LEGACY_MODES = {"no_rpu": "plain", "rpu_cumulative": "rpu"}
+#: Experiment -> the pieces whose checkpoints it reads (the sim twin of every seed, ``<out>/sim/seed_<s>/``).
+AFTER = {"sim_stall": (f"{NAME}_sim",), "real": (f"{NAME}_sim",)}
 TITLES = {"sim": "simulated data", "sim_stall": "simulated base stall (the sim twin)",
           "real_eq1": "real normal runs with Eq. 1 injected", "real": "real recordings"}
 
@@ -51,6 +55,11 @@ def _settings(m: dict) -> str:
     return "reduced" if m.get("quick") else summary.settings_of(m.get("config", {}), PAPER_SETTINGS)
 
 
+def _first_seed(m: dict) -> dict:
+    """The detection scores of the metrics file's first seed (all seeds score the same test samples)."""
+    return (m.get("per_seed") or [m])[0].get("detection", {})
+
+
 def _sim_rows(m: dict | None, experiment: str) -> list[dict[str, Any]]:
     over = None if m is None else m.get("over_seeds") or evaluate.over_seeds([m["detection"]])
     rows = []
@@ -61,8 +70,12 @@ def _sim_rows(m: dict | None, experiment: str) -> list[dict[str, Any]]:
             if stats is None:
                 rows.append(summary.row(NAME, experiment, mode, metric, paper=paper))
                 continue
+            scored = _mode(_first_seed(m), mode) or {}
+            n = (scored.get("events", {}).get("n_events") if metric == "event_recall" else
+                 scored.get("samples", {}).get("n"))
             rows.append(summary.row(NAME, experiment, mode, metric, stats[metric]["mean"], stats[metric]["std"], paper,
-                                    _settings(m), summary.device_text(m.get("device")), m.get("wall_s")))
+                                    _settings(m), summary.device_text(m.get("device")), m.get("wall_s"),
+                                    n=n, note=stats[metric].get("undefined")))
     return rows
 
 
@@ -81,12 +94,21 @@ def _real_rows(m: dict | None) -> list[dict[str, Any]]:
             recall = None if s is None else _mode(s["event_recall"], mode)
             common = {"settings": _settings(m), "device": summary.device_text(m.get("device")),
                       "wall_s": m.get("wall_s")} if m else {}
+            n_runs = _faulty_runs(m, s["name"] if s else None, mode)
             rows.append(summary.row(NAME, "real_motor6", f"{mode}_{source}", "f1", None if f1 is None else
-                                    f1["mean"], None if f1 is None else f1["std"], None, **common))
+                                    f1["mean"], None if f1 is None else f1["std"], None, **common, n=n_runs))
             rows.append(summary.row(NAME, "real_motor6", f"{mode}_{source}", "event_recall",
                                     None if recall is None else recall["mean"],
-                                    None if recall is None else recall["std"], None, **common))
+                                    None if recall is None else recall["std"], None, **common, n=n_runs))
     return rows
+
+
+def _faulty_runs(m: dict | None, setting: str | None, mode: str) -> int | None:
+    """Faulty runs behind a real setting's per-run F1 (of the first seed: every seed scores the same runs)."""
+    first = None if m is None else (m.get("per_seed") or [m])[0]
+    s = next((s for s in (first or {}).get("settings", []) if s.get("name") == setting), None)
+    stats = None if s is None else _mode(s.get("per_run_f1", {}), mode)
+    return None if stats is None else stats.get("n")
 
 
 def rows(folder: Path) -> list[dict[str, Any]]:
@@ -126,7 +148,7 @@ STUDY = Study(
     datasets={"armpi_fpv": "armpi_fpv", "armpi_fpv_stall": "armpi_fpv", "armpi_real_eq1": "armpi_real",
               "armpi_real": "armpi_real"},
     pieces=tuple(Piece(f"{NAME}_{e}", NAME, f"ArmPi FPV twin: {TITLES[e]}", ("--experiment", e), ("--quick",),
-                       "training.lstm_twin.cli:plan") for e in EXPERIMENTS),
+                       "training.lstm_twin.cli:plan", AFTER.get(e, ())) for e in EXPERIMENTS),
     rows=rows,
     piece_of=piece_of,
     report=report,
