@@ -103,12 +103,15 @@ def _time(call: Callable[[], Any], min_seconds: float = 0.05) -> float:
 
 
 def _lstm_gemms(model: nn.Module, step: Callable[[], None]) -> list[tuple[int, int, int]]:
-    """The (m, k, n) matmuls of every ``nn.LSTM`` layer in one training step (forward, input and weight gradients).
+    """The (m, k, n) matmuls of every LSTM layer in one training step (forward, input and weight gradients).
 
-    On the CPU an LSTM runs as one fused oneDNN op the FLOP counter does not see; its arithmetic is the input
-    projection of the whole sequence, (B*T, in) x (in, 4h), and one (B, h) x (h, 4h) per step, each done three times
-    (forward, gradient of the input, gradient of the weights).
+    On the CPU an LSTM runs as one fused oneDNN op the FLOP counter does not see (an ``nn.LSTM``, or each member of a
+    ``training.grouped.GroupedLSTM``); its arithmetic is the input projection of the whole sequence,
+    (B*T, in) x (in, 4h), and one (B, h) x (h, 4h) per step, each done three times (forward, gradient of the input,
+    gradient of the weights).
     """
+    from training.grouped import GroupedLSTM
+
     shapes: list[tuple[int, int, int]] = []
 
     def hook(module: nn.LSTM, inputs: tuple) -> None:
@@ -118,7 +121,13 @@ def _lstm_gemms(model: nn.Module, step: Callable[[], None]) -> list[tuple[int, i
             shapes.extend([(b * t, width, 4 * module.hidden_size)] * 3)
             shapes.extend([(b, module.hidden_size, 4 * module.hidden_size)] * (3 * t))
 
+    def grouped_hook(module: GroupedLSTM, inputs: tuple) -> None:
+        groups, b, t = inputs[0].shape[:3]
+        shapes.extend([(b * t, module.input_size, 4 * module.hidden_size)] * (3 * groups))
+        shapes.extend([(b, module.hidden_size, 4 * module.hidden_size)] * (3 * t * groups))
+
     handles = [m.register_forward_pre_hook(hook) for m in model.modules() if isinstance(m, nn.LSTM)]
+    handles += [m.register_forward_pre_hook(grouped_hook) for m in model.modules() if isinstance(m, GroupedLSTM)]
     step()
     for h in handles:
         h.remove()
