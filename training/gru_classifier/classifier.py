@@ -17,9 +17,10 @@ Split protocols (``--split``):
 
 Seeds (``--seeds``, default 0,1,2): one piece trains one model per seed, together (``training.grouped``: the
 members stacked in every op, each with its own initialisation under ``torch.manual_seed(seed)``, its own shuffling
-generator seeded by its seed and its own early stopping), which costs about what one model trained alone costs and
-ends with the weights each seed would reach alone (up to floating-point order). The metrics are each seed's and
-their mean and sample standard deviation.
+generator seeded by its seed and its own early stopping; measured on one CPU thread, an epoch of three GRU seeds
+takes about 1.3 times one seed's epoch alone, of three LSTM seeds about 2.2 times) and ends with the weights each
+seed would reach alone (up to floating-point order). The metrics are each seed's and their mean and sample standard
+deviation.
 
 ``--inputs all`` adds the channels of the shards' joint-torque and joint-velocity groups (``tau``, ``qd``) to the
 paper's inputs.
