@@ -238,7 +238,7 @@ def test_training_on_cuda_learns_and_records_the_device(tiny_datasets, tmp_path)
                     "--device", "cuda", "--no-progress"])
     metrics = json.loads((tmp_path / "gru-run-split" / "metrics.json").read_text())
     assert code == 0 and metrics["device"]["type"] == "cuda"
-    assert metrics["history"]["train_loss"][1] < metrics["history"]["train_loss"][0]
+    assert all(s["history"]["train_loss"][1] < s["history"]["train_loss"][0] for s in metrics["seeds"])
 
 
 def test_inputs_all_adds_the_torques_and_joint_velocities(tiny_datasets):
