@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         from benchmarks import training as training_bench
 
         print("[bench] training throughput ...", flush=True)
-        results["training"] = training_bench.bench()
+        results["training"] = training_bench.bench(threads=(1, 2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
     table = markdown(results)

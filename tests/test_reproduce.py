@@ -173,7 +173,7 @@ def test_undefined_metrics_are_null_with_their_reason_and_paper_text_is_a_number
                             note="no alarm: precision undefined", n=20)
     assert undefined["ours"] is None and undefined["settings"] == "paper" and undefined["n"] == 20
     assert undefined["note"] == "no alarm: precision undefined"
-    assert summary.row("toy", "exp", "m", "f1", 0.5, note="ignored")["note"] is None  # a value needs no reason
+    assert summary.row("toy", "exp", "m", "f1", 0.5, note="closest: x")["note"] == "closest: x"  # a remark stays
     assert summary.paper_number("~18 min") == (1080.0, "s")
     assert summary.paper_number("0.3 s") == (0.3, "s")
     assert summary.paper_number("<0.01", "MB") == (0.01, "MB")

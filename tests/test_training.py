@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import runpy
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -256,3 +257,15 @@ def test_python_dash_m_entry_point_prints_the_study_help(capsys, monkeypatch):
     with pytest.raises(SystemExit) as exit_:
         runpy.run_module("training.gru_classifier", run_name="__main__")
     assert exit_.value.code == 0 and "--inputs" in capsys.readouterr().out
+
+
+def test_the_tx60_study_names_the_generators_factors_and_one_piece_per_row_group():
+    from generators.staubli_tx60 import DATASETS, FACTORS
+    from training.gru_classifier import study
+
+    assert study.FACTORS == tuple(FACTORS)
+    assert {f"paper_plus_{f}" for f in FACTORS} <= set(DATASETS)  # make datasets builds what the pieces read
+    rows = study.rows(Path("/nonexistent"))  # no piece ran: the rows of every piece, the paper values
+    assert {study.piece_of(r) for r in rows} == {p.name for p in study.STUDY.pieces}
+    with_paper = {(r["experiment"], r["model"]) for r in rows if r["paper"] is not None}
+    assert with_paper == {("window_split", "gru"), ("window_split", "lstm")}  # the paper's protocol only

@@ -10,7 +10,8 @@ A row holds, in this order (``training.studies.ROW_KEYS``):
   (a finished piece whose code, data or configuration changed since), ``not run`` (no finished piece yet: ``ours``
   is None) or ``reference`` (a published figure no piece of ours trains);
 - ``device``, ``wall_s`` (the piece's wall time over every sitting), ``n`` (the samples, windows or runs the metric
-  is computed on), ``note`` (why ``ours`` is None for a piece that ran: the metric is undefined there);
+  is computed on), ``note`` (why ``ours`` is None for a piece that ran, the metric being undefined there, or a
+  remark on the comparison, e.g. the closest paper figure to an experiment the paper did not run);
 - the trace (``training.provenance.trace``): ``piece``, ``command`` (the exact CLI line of the piece),
   ``datasets`` (name -> manifest sha256 of each dataset read), ``seeds`` and ``code`` (``commit``, ``dirty``: the
   tree had uncommitted changes to tracked code, ``sha256``: the code hash in the piece's key).
@@ -39,7 +40,9 @@ def row(study: str, experiment: str, model: str, metric: str, ours: float | None
     """One summary row of a study (the keys of ``training.studies.STUDY_ROW_KEYS``, in order).
 
     ``settings="reference"`` marks a published figure that no piece of ours trains (it stays so without ``ours``);
-    ``note`` says why ``ours`` is None although the piece ran (an undefined metric: the row keeps its settings).
+    ``note`` says why ``ours`` is None although the piece ran (an undefined metric: the row keeps its settings), or,
+    beside a value, what the reader must know to compare it (e.g. the paper figure closest to an experiment the
+    paper did not run).
     ``seeds`` overrides the seeds the trace reads from the piece's configuration (e.g. a model that uses none).
     """
     ran = ours is not None or note is not None
@@ -47,7 +50,7 @@ def row(study: str, experiment: str, model: str, metric: str, ours: float | None
     return {"study": study, "experiment": experiment, "model": model, "metric": metric, "ours": ours,
             "ours_std": ours_std, "paper": paper, "unit": unit, "settings": settings if kept else "not run",
             "device": device if ran else None, "wall_s": wall_s if ran else None, "n": n if ran else None,
-            "note": note if ours is None else None, "seeds": seeds}
+            "note": note if ran else None, "seeds": seeds}
 
 
 #: Unit words of the papers' text -> (unit, factor to it).

@@ -267,4 +267,5 @@ PRESETS.update({f"tiny_{name}": dataclasses.replace(PRESETS[name], runs_per_clas
 PRESETS.update({f"tiny_{name}": Config(dataset_name=PRESETS[name].dataset_name, runs_per_class=runs,
                                        runs_per_shard=per_shard, fault=PRESETS[name].fault)
                 for name, runs, per_shard in (("onset", 2, 7), ("partial", 1, 13), ("compound", 1, 11))})
-DATASETS = ("paper", "randomised")
+#: ``make datasets``: the paper preset, ours, and the gap ablation (about 1-2 min each on 2 workers).
+DATASETS = ("paper", "randomised", *(f"paper_plus_{f}" for f in FACTORS))

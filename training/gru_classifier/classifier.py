@@ -335,14 +335,32 @@ def train_model(cfg: Config, sets: dict[str, tuple[torch.Tensor, torch.Tensor]],
 # ------------------------------------------------------------------------------------------------ study
 
 
+#: The dataset folder of the paper preset: its pieces' folders carry no dataset prefix.
+PAPER_DATASET = "staubli_tx60"
+
+
+def dataset_label(cfg: Config) -> str:
+    """The dataset's short name: "" for the paper preset's, else its folder name without ``staubli_tx60_``.
+
+    So ``randomised``, ``paper_plus_paths``, ...
+    """
+    name = Path(cfg.data).name
+    return "" if name == PAPER_DATASET else name.removeprefix(f"{PAPER_DATASET}_")
+
+
 def piece_name(cfg: Config) -> str:
-    """The folder of one piece under ``--out``: ``<model>-<split>-split`` (``-all-inputs`` with ``--inputs all``)."""
-    return f"{cfg.model}-{cfg.split}-split" + ("-all-inputs" if cfg.inputs == "all" else "")
+    """The folder of one piece under ``--out``: ``[<dataset>/]<model>-<split>-split[-all-inputs]``.
+
+    ``<dataset>`` is :func:`dataset_label` (none for the paper preset's dataset).
+    """
+    label = dataset_label(cfg)
+    return (f"{label}/" if label else "") + f"{cfg.model}-{cfg.split}-split" + (
+        "-all-inputs" if cfg.inputs == "all" else "")
 
 
 def piece_key(cfg: Config) -> dict:
     """The piece key of one (model, split, inputs) training: config hash (seeds included) and the manifest sha256."""
-    return pieces.piece_key(asdict(cfg), {"staubli_tx60": cfg.data})
+    return pieces.piece_key(asdict(cfg), {Path(cfg.data).name: cfg.data})
 
 
 def checkpoint_name(seed: int) -> str:

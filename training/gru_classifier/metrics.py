@@ -81,16 +81,18 @@ def _cell(m: dict, metric: str) -> str:
 def write_summary(out: Path) -> Path:
     """Collect every ``*/metrics.json`` under ``out`` into ``summary.md`` (ours beside the paper's) and return it."""
     rows, found = [], []
-    for path in sorted(out.glob("*/metrics.json")):
+    for path in sorted([*out.glob("*/metrics.json"), *out.glob("*/*/metrics.json")]):
         m = json.loads(path.read_text())
-        paper = m["paper"]
+        paper = m["paper"] if Path(m["config"]["data"]).name == "staubli_tx60" else {"accuracy": None, "macro_f1": None}
+        dataset = path.parent.parent.name if path.parent.parent != out else "paper"
         model = m["model"].upper() + (" (all inputs)" if m["config"].get("inputs") == "all" else "")
-        found.append((model, m))
+        found.append((f"{model}, {dataset}", m))
         seeds = m["seeds"]
         epochs = "/".join(str(s["epochs_run"]) for s in seeds) + " (" + "/".join(str(s["best_epoch"]) for s in seeds)
         rows.append(
-            f"| {model} | {m['split']} | {','.join(str(s['seed']) for s in seeds)} | {_cell(m, 'accuracy')} "
-            f"| {_cell(m, 'macro_f1')} | {_cell(m, 'weighted_f1')} | {paper['accuracy']:.4f} | "
+            f"| {dataset} | {model} | {m['split']} | {','.join(str(s['seed']) for s in seeds)} "
+            f"| {_cell(m, 'accuracy')} | {_cell(m, 'macro_f1')} | {_cell(m, 'weighted_f1')} | "
+            f"{'–' if paper['accuracy'] is None else format(paper['accuracy'], '.4f')} | "
             f"{'–' if paper['macro_f1'] is None else format(paper['macro_f1'], '.4f')} "
             f"| {m.get('fault_location_accuracy', float('nan')):.4f} "
             f"| {m['windows']['train']}/{m['windows']['valid']}/{m['windows']['test']} | {epochs}) "
@@ -101,10 +103,13 @@ def write_summary(out: Path) -> Path:
         "The paper (Hnaïen et al., Table 2 and section 5.4) split windows with a stratified 80/20 split, i.e. like our "
         "`window` protocol; `run` keeps every window of a run on one side. Each piece trains one model per seed "
         "(initialisation and shuffling; the split is the same for every seed): ours is the mean ± the sample standard "
-        "deviation over the seeds, the breakdowns below are means over the seeds.\n\n"
-        "| model | split | seeds | accuracy | macro-F1 | weighted-F1 | paper accuracy | paper macro-F1 "
+        "deviation over the seeds, the breakdowns below are means over the seeds. Datasets: `paper` "
+        "(`staubli_tx60`, the paper's set-up: one predefined motion), `randomised` (ours: every run draws its own "
+        "squares, pace, payload and friction) and `paper_plus_<factor>` (the paper's set-up with one factor "
+        "randomised); the paper's figures stand beside the paper preset's window split only.\n\n"
+        "| dataset | model | split | seeds | accuracy | macro-F1 | weighted-F1 | paper accuracy | paper macro-F1 "
         "| faulty-joint accuracy | windows train/valid/test | epochs per seed (best) | training min (all seeds) |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
         "Faulty-joint accuracy counts a window as right when the locked joint (or nominal) is right, whatever the "
         "onset instant (mean over the seeds).\n" + _breakdown(found)
     )

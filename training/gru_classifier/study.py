@@ -1,9 +1,18 @@
 """The TX60 classifier as a study (``training.studies``): its pieces, summary rows and report section.
 
-Six pieces, one per (model, split, inputs): the paper's GRU and LSTM under the window split (the paper's) and the
-run split, and the GRU with every input family (``--inputs all``) under both; each piece trains seeds 0, 1 and 2
-together. Rows: every metric of Table 2 for each piece, ``ours`` the mean over the seeds and ``ours_std`` their
-sample standard deviation, the paper's figure beside it (none for ``--inputs all``, which the paper did not run).
+Three datasets (``generators.staubli_tx60``): ``staubli_tx60``, the paper's set-up (one predefined motion for every
+run); ``staubli_tx60_randomised``, ours (every run draws its own squares, pace, payload and friction); and
+``staubli_tx60_paper_plus_<factor>``, the paper's set-up with one randomisation factor on (the gap ablation). Pieces,
+each training seeds 0, 1 and 2 together:
+
+- paper preset: the paper's GRU and LSTM under the window split (the paper's protocol) and the run split, and the GRU
+  with every input family (``--inputs all``) under both;
+- randomised: the GRU and the LSTM under both splits (its run split is our honest headline: unseen paths);
+- ablation: the GRU under the window split on each ``paper_plus_<factor>``.
+
+Rows: every metric of Table 2 for each piece, ``ours`` the mean over the seeds and ``ours_std`` their sample
+standard deviation. The paper's figure stands beside the paper preset's window split only (the paper's protocol);
+every other experiment gets none, with a note naming the closest paper figure.
 """
 
 from __future__ import annotations
@@ -21,51 +30,78 @@ NAME = "gru_classifier"
 #: The metrics of Table 2, one row each per piece.
 METRICS = ("accuracy", "macro_precision", "macro_recall", "macro_f1", "weighted_precision", "weighted_recall",
            "weighted_f1")
-#: (model, split, inputs) of each piece, in the order they run.
-SPECS = (("gru", "window", "default"), ("gru", "run", "default"), ("lstm", "window", "default"),
-         ("lstm", "run", "default"), ("gru", "window", "all"), ("gru", "run", "all"))
+#: The randomisation factors of the gap ablation (``generators.staubli_tx60.FACTORS``, named here so that the study
+#: imports no generator code).
+FACTORS = ("paths", "speed", "payload", "friction", "noise")
+#: (dataset label, model, split, inputs) of each piece, in the order they run; label "" is the paper preset.
+SPECS = (("", "gru", "window", "default"), ("", "gru", "run", "default"), ("", "lstm", "window", "default"),
+         ("", "lstm", "run", "default"), ("", "gru", "window", "all"), ("", "gru", "run", "all"),
+         *(("randomised", model, split, "default") for model in ("gru", "lstm") for split in ("run", "window")),
+         *((f"paper_plus_{f}", "gru", "window", "default") for f in FACTORS))
 QUICK = ("--max-epochs", "1", "--patience", "1")
 
 
-def _piece(model: str, split: str, inputs: str) -> Piece:
+def _data(label: str) -> str:
+    return "data/staubli_tx60" + (f"_{label}" if label else "")
+
+
+def _piece(label: str, model: str, split: str, inputs: str) -> Piece:
     every = inputs == "all"
-    return Piece(f"{NAME}_{model}_{split}" + ("_all" if every else ""), NAME,
-                 f"Stäubli TX60: {model.upper()}, {split} split" + (", all inputs" if every else ""),
-                 ("--model", model, "--split", split, *(("--inputs", "all") if every else ())), QUICK,
+    name = "_".join(x for x in (NAME, label, model, split, "all" if every else "") if x)
+    title = (f"Stäubli TX60 ({label or 'paper'}): {model.upper()}, {split} split"
+             + (", all inputs" if every else ""))
+    return Piece(name, NAME, title, (*(("--data", _data(label)) if label else ()), "--model", model, "--split", split,
+                                     *(("--inputs", "all") if every else ())), QUICK,
                  "training.gru_classifier.classifier:plan")
 
 
-def _experiment(split: str, inputs: str) -> str:
-    return f"{split}_split" + ("_all_inputs" if inputs == "all" else "")
+def _experiment(label: str, split: str, inputs: str) -> str:
+    return "_".join(x for x in (label, f"{split}_split", "all_inputs" if inputs == "all" else "") if x)
+
+
+def _note(label: str, model: str, split: str, inputs: str) -> str | None:
+    """Which paper figure is closest to an experiment the paper did not run (None for its own protocol)."""
+    if not label and split == "window" and inputs == "default":
+        return None
+    closest = f"the paper's {model.upper()} under its window split (Table 2{'' if model == 'gru' else ', section 5.4'})"
+    factor = label.removeprefix("paper_plus_")
+    what = {"": "the paper's set-up", "randomised": "our randomised arm"}.get(
+        label, f"the paper's set-up with {factor} randomised per run")
+    inputs_text = ", all inputs" if inputs == "all" else ""
+    return f"not run by the paper ({what}, {split} split{inputs_text}); closest: {closest}"
 
 
 def rows(folder: Path) -> list[dict[str, Any]]:
     """Rows from each piece's ``<folder>/<piece folder>/metrics.json`` (folder: the classifier's ``--out``)."""
     out = []
-    for model, split, inputs in SPECS:
-        m = read_json(folder / piece_name(Config(model=model, split=split, inputs=inputs)) / "metrics.json")
-        experiment = _experiment(split, inputs)
+    for label, model, split, inputs in SPECS:
+        m = read_json(folder / piece_name(Config(data=_data(label), model=model, split=split, inputs=inputs))
+                      / "metrics.json")
+        experiment, note = _experiment(label, split, inputs), _note(label, model, split, inputs)
         for metric in METRICS:
-            paper = None if inputs == "all" else TABLE2[model].get(metric)
+            paper = TABLE2[model].get(metric) if note is None else None
             if m is None:
                 out.append(summary.row(NAME, experiment, model, metric, paper=paper))
                 continue
             out.append(summary.row(NAME, experiment, model, metric, m["metrics"][metric],
                                    m.get("metrics_std", {}).get(metric), paper,
                                    summary.settings_of(m["config"], SETTINGS), summary.device_text(m.get("device")),
-                                   m.get("wall_s", m.get("train_seconds"))))
+                                   m.get("wall_s", m.get("train_seconds")), n=m.get("n_test"), note=note))
     return out
 
 
 def piece_of(r: dict[str, Any]) -> str:
-    """The piece of a row: its model, its split and whether it used every input."""
-    split = r["experiment"].split("_")[0]
-    return f"{NAME}_{r['model']}_{split}" + ("_all" if r["experiment"].endswith("_all_inputs") else "")
+    """The piece of a row: its dataset, model, split and whether it used every input."""
+    experiment = r["experiment"]
+    every = experiment.endswith("_all_inputs")
+    head = experiment.removesuffix("_all_inputs").removesuffix("_split")
+    label, _, split = head.rpartition("_")
+    return "_".join(x for x in (NAME, label, r["model"], split, "all" if every else "") if x)
 
 
 def report(folder: Path) -> Path:
     """``<folder>/summary.md``, rewritten from the pieces' metrics files when there are any."""
-    if any(folder.glob("*/metrics.json")):
+    if any(folder.glob("*/metrics.json")) or any(folder.glob("*/*/metrics.json")):
         write_summary(folder)
     return folder / "summary.md"
 
@@ -78,12 +114,15 @@ def headline(r: dict[str, Any]) -> bool:
 STUDY = Study(
     name=NAME,
     title="Stäubli TX60 fault classifier: GRU and LSTM (Hnaïen et al., Table 2 and section 5.4)",
-    datasets={"staubli_tx60": "staubli_tx60"},
+    datasets={"staubli_tx60": "staubli_tx60", "staubli_tx60_randomised": "staubli_tx60",
+              **{f"staubli_tx60_paper_plus_{f}": "staubli_tx60" for f in FACTORS}},
     pieces=tuple(_piece(*spec) for spec in SPECS),
     rows=rows,
     piece_of=piece_of,
     report=report,
     headline=headline,
-    note="TX60: the paper split windows at random (our `window_split`); `run_split` keeps every window of a run on "
-         "one side (unseen trajectories), its paper column repeats the paper's figure for reference.",
+    note="TX60: the paper's protocol is the paper preset's `window_split` (windows split at random); `run_split` "
+         "keeps every window of a run on one side, `randomised_*` is our randomised arm (unseen paths under its run "
+         "split) and `paper_plus_<factor>_*` the gap ablation: these carry no paper value (their note names the "
+         "closest).",
 )
