@@ -9,12 +9,30 @@ The paper gives the filters, the LSTM widths, the dense widths of the 1D-CNN and
 factors, the LSTM's dense width and the CNN-LSTM's segment length are not given: the defaults here are our choice
 (docs/point_machine_study.md) and all of them are constructor arguments. Initialisation as in the paper: He (Kaiming
 normal, ReLU gain) for convolutions, Xavier (uniform) for dense layers; LSTM cells keep PyTorch's default.
+
+``GroupedCNN1D``, ``GroupedLSTMNet`` and ``GroupedCNNLSTM`` are G such models (one per seed) trained together
+(``training.grouped``): input ``(G, batch, n_channels, length)``, output ``(G, batch, n_outputs)``, member g
+computing what its ordinary model computes. ``from_models`` stacks G ordinary models built under their seeds (so a
+member's initialisation is the ordinary model's) and ``member(g)`` gives member g back as an ordinary model.
 """
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Sequence
+
 import torch
 from torch import nn
+from torch.nn import functional as F  # noqa: N812 (torch's own alias)
+
+from training.grouped import (
+    GroupedBatchNorm1d,
+    GroupedConv1d,
+    GroupedDropout,
+    GroupedLinear,
+    GroupedLSTM,
+    member_state,
+)
 
 
 def init_weights(module: nn.Module) -> None:
@@ -188,3 +206,220 @@ def build_model(name: str, task: str, n_channels: int, length: int, n_outputs: i
     if curve:
         return CNNLSTM(n_channels, n_outputs, segment=100)
     return CNNLSTM(n_channels, n_outputs, segment=min(10, length), kernels=(3, 3), strides=(1, 1), pools=(2, 2))
+
+
+# ------------------------------------------------------------------------------------------------- grouped
+
+
+class GroupedConvFeatures(nn.ModuleList):
+    """G ``conv_block`` stacks and their global average pooling: ``(G, B, C, L)`` -> ``(G, B, C')``.
+
+    Item i holds block i's ``GroupedConv1d`` (``[i][0]``) and ``GroupedBatchNorm1d`` (``[i][1]``), so the state dict
+    names are an ordinary stack's (``nn.Sequential`` of ``conv_block``) with a member axis first. The members'
+    channels lie side by side in one channels-last tensor ``(B, G * C, 1, L)`` through every block: one ``conv2d``
+    with ``groups=G``, one ``batch_norm`` (per-channel statistics are per-member statistics), the max pooling
+    before the ReLU (the two commute). On a CPU this layout is about twice as fast as the grouped layers' own
+    ``(G, B, C, L)`` path, whose transposes and channels-first batch norm and pooling dominate small convolutions.
+    """
+
+    def __init__(self, convs: Sequence[GroupedConv1d], norms: Sequence[GroupedBatchNorm1d], pools: Sequence[int]):
+        super().__init__(nn.ModuleList([conv, norm]) for conv, norm in zip(convs, norms, strict=True))
+        self.pools = tuple(pools)
+        self.groups = convs[0].groups
+
+    @classmethod
+    def from_stacks(cls, stacks: Sequence[nn.Sequential]) -> GroupedConvFeatures:
+        """G ordinary ``nn.Sequential`` of ``conv_block`` (conv, BatchNorm, ReLU[, MaxPool]) stacked."""
+        convs, norms, pools = [], [], []
+        for blocks in zip(*stacks, strict=True):
+            convs.append(GroupedConv1d.from_modules([b[0] for b in blocks]))
+            norms.append(GroupedBatchNorm1d.from_modules([b[1] for b in blocks]))
+            pools.append(blocks[0][3].kernel_size if len(blocks[0]) > 3 else 1)
+        return cls(convs, norms, pools)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, C, L)`` -> ``(G, B, C')``: the blocks, then the mean over the length."""
+        g, b, c, length = x.shape
+        side = x.transpose(0, 1).reshape(b, g * c, 1, length).contiguous(memory_format=torch.channels_last)
+        for (conv, norm), pool in zip(self, self.pools, strict=True):
+            weight = conv.weight.reshape(g * conv.out_channels, conv.in_channels, 1, conv.kernel_size)
+            padding = conv.padding if isinstance(conv.padding, str) else (0, conv.padding)
+            side = F.conv2d(side, weight, None if conv.bias is None else conv.bias.reshape(-1), (1, conv.stride),
+                            padding, 1, g)
+            side = _batch_norm(norm, side)
+            if pool > 1:
+                side = F.max_pool2d(side, (1, pool), ceil_mode=True)
+            side = F.relu(side)
+        return side.mean(dim=(2, 3)).view(b, g, -1).transpose(0, 1)
+
+    def member(self, g: int) -> nn.Sequential:
+        """Member g as an ordinary ``nn.Sequential`` of ``conv_block`` (its weights and running statistics)."""
+        blocks = []
+        for (conv, norm), pool in zip(self, self.pools, strict=True):
+            layers: list[nn.Module] = [conv.member(g), norm.member(g), nn.ReLU()]
+            if pool > 1:
+                layers.append(nn.MaxPool1d(pool, ceil_mode=True))
+            blocks.append(nn.Sequential(*layers))
+        return nn.Sequential(*blocks)
+
+
+def _batch_norm(norm: GroupedBatchNorm1d, side: torch.Tensor) -> torch.Tensor:
+    """``norm`` (its parameters, buffers and momentum rule) applied to the side-by-side layout ``(B, G * C, ...)``."""
+    momentum = 0.0 if norm.momentum is None else norm.momentum
+    if norm.training and norm.track_running_stats:
+        norm.num_batches_tracked.add_(1)
+        if norm.momentum is None:  # cumulative average, as nn.BatchNorm1d
+            momentum = 1.0 / float(norm.num_batches_tracked[0])
+    flat = {name: None if t is None else t.reshape(-1) for name, t in
+            (("mean", norm.running_mean), ("var", norm.running_var), ("weight", norm.weight), ("bias", norm.bias))}
+    return F.batch_norm(side, flat["mean"], flat["var"], flat["weight"], flat["bias"],
+                        norm.training or not norm.track_running_stats, momentum, norm.eps)
+
+
+class MemberLSTM(GroupedLSTM):
+    """``GroupedLSTM`` run member by member through PyTorch's fused LSTM kernel.
+
+    The same parameters and gate order as ``GroupedLSTM`` (member g's slices are an ``nn.LSTM``'s); its forward
+    calls ``torch.lstm`` (what ``nn.LSTM`` calls) once per member instead of stepping the cell in Python: on a CPU
+    the fused kernel is 4-5x faster at this study's sizes than ``GroupedLSTM``'s time loop for all members at once.
+    """
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
+        """(G, B, T, in) -> (outputs of every step (G, B, T, h), None); zero initial states."""
+        zeros = x.new_zeros(1, x.shape[1], self.hidden_size)
+        outputs = [torch.lstm(x[g], (zeros, zeros),
+                              (self.weight_ih[g], self.weight_hh[g], self.bias_ih[g], self.bias_hh[g]),
+                              True, 1, 0.0, self.training, False, True)[0] for g in range(self.groups)]
+        return _stack_like(outputs), None
+
+
+def _stack_like(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
+    """``torch.stack`` on a new first axis that keeps each tensor's memory layout in its slice.
+
+    ``nn.LSTM``'s batch-first output on a CPU is laid out time-major; a dropout mask is drawn in memory order, so
+    a member's mask equals its ordinary model's only when the member's slice is laid out as the ordinary output.
+    """
+    first = tensors[0]
+    order = sorted(range(first.dim()), key=lambda d: -first.stride(d))  # outermost dimension in memory first
+    stacked = torch.stack([t.permute(order) for t in tensors])
+    return stacked.permute(0, *(1 + order.index(d) for d in range(first.dim())))
+
+
+def _grouped_sequential(sequences: Sequence[nn.Sequential], generators: Sequence[torch.Generator]) -> nn.Sequential:
+    """G ordinary ``Sequential`` of Linear / ReLU / Dropout stacked layer by layer (same indices, so same names)."""
+    layers: list[nn.Module] = []
+    for modules in zip(*sequences, strict=True):
+        first = modules[0]
+        if isinstance(first, nn.Linear):
+            layers.append(GroupedLinear.from_modules(modules))
+        elif isinstance(first, nn.Dropout):
+            layers.append(GroupedDropout(first.p, generators))
+        elif isinstance(first, nn.ReLU):
+            layers.append(nn.ReLU())
+        else:
+            raise TypeError(f"no grouped version of {type(first).__name__}")
+    return nn.Sequential(*layers)
+
+
+class _GroupedModel(nn.Module):
+    """What the three grouped models share: the ordinary architecture (``member``) and the member count."""
+
+    def __init__(self, models: Sequence[nn.Module]):
+        super().__init__()
+        if not models:
+            raise ValueError("a grouped model needs at least one member")
+        self.groups = len(models)
+        self._architecture = [copy.deepcopy(models[0])]  # a list: not a submodule, no member axis, not saved
+
+    def member(self, g: int) -> nn.Module:
+        """Member g as its ordinary model (a copy of its weights and running statistics), on this model's device.
+
+        The names of the grouped state dict are the ordinary model's (LSTM parameters without the ``_l0``).
+        """
+        ordinary = copy.deepcopy(self._architecture[0])
+        lstm = {name for name, m in self.named_modules() if isinstance(m, GroupedLSTM)}
+        state = {(f"{k}_l0" if k.rsplit(".", 1)[0] in lstm else k): v for k, v in member_state(self, g).items()}
+        ordinary.load_state_dict(state)
+        return ordinary.to(next(self.parameters()).device).train(self.training)
+
+
+class GroupedCNN1D(_GroupedModel):
+    """G ``CNN1D`` (one per seed): ``(G, B, n_channels, L)`` -> ``(G, B, n_outputs)``."""
+
+    def __init__(self, models: Sequence[CNN1D], generators: Sequence[torch.Generator]):
+        super().__init__(models)
+        self.features = GroupedConvFeatures.from_stacks([m.features for m in models])
+        self.head = _grouped_sequential([m.head for m in models], generators)
+
+    @classmethod
+    def from_models(cls, models: Sequence[CNN1D], generators: Sequence[torch.Generator]) -> GroupedCNN1D:
+        """G ordinary models stacked; ``generators[g]`` draws member g's dropout masks."""
+        return cls(models, generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, n_channels, L)`` -> ``(G, B, n_outputs)``."""
+        return self.head(self.features(x))
+
+
+class GroupedLSTMNet(_GroupedModel):
+    """G ``LSTMNet`` (one per seed): ``(G, B, C, L)`` -> ``(G, B, n_outputs)``."""
+
+    def __init__(self, models: Sequence[LSTMNet], generators: Sequence[torch.Generator]):
+        super().__init__(models)
+        self.n_steps = models[0].n_steps
+        self.lstm1 = MemberLSTM.from_modules([m.lstm1 for m in models])
+        self.lstm2 = MemberLSTM.from_modules([m.lstm2 for m in models])
+        self.dropout = GroupedDropout(models[0].dropout.p, generators)
+        self.head = _grouped_sequential([m.head for m in models], generators)
+
+    @classmethod
+    def from_models(cls, models: Sequence[LSTMNet], generators: Sequence[torch.Generator]) -> GroupedLSTMNet:
+        """G ordinary models stacked; ``generators[g]`` draws member g's dropout masks."""
+        return cls(models, generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, C, L)`` -> ``(G, B, n_outputs)``."""
+        g, b, c, length = x.shape
+        steps = x.reshape(g, b, self.n_steps, length // self.n_steps) if c == 1 else x.transpose(2, 3)
+        y, _ = self.lstm1(steps)
+        y, _ = self.lstm2(self.dropout(y))
+        return self.head(self.dropout(y[:, :, -1]))
+
+
+class GroupedCNNLSTM(_GroupedModel):
+    """G ``CNNLSTM`` (one per seed): ``(G, B, C, L)`` -> ``(G, B, n_outputs)``."""
+
+    def __init__(self, models: Sequence[CNNLSTM], generators: Sequence[torch.Generator]):
+        super().__init__(models)
+        self.segment = models[0].segment
+        self.cnn = GroupedConvFeatures.from_stacks([m.cnn for m in models])
+        self.lstm = MemberLSTM.from_modules([m.lstm for m in models])
+        self.head = _grouped_sequential([m.head for m in models], generators)
+
+    @classmethod
+    def from_models(cls, models: Sequence[CNNLSTM], generators: Sequence[torch.Generator]) -> GroupedCNNLSTM:
+        """G ordinary models stacked; ``generators[g]`` draws member g's dropout masks."""
+        return cls(models, generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, C, L)`` -> ``(G, B, n_outputs)``: every member's segments through one grouped CNN."""
+        g, b, c, length = x.shape
+        n_segments = length // self.segment
+        segments = x[..., :n_segments * self.segment].reshape(g, b, c, n_segments, self.segment)
+        segments = segments.transpose(2, 3).reshape(g, b * n_segments, c, self.segment)
+        features = self.cnn(segments).reshape(g, b, n_segments, -1)
+        y, _ = self.lstm(features)
+        return self.head(y[:, :, -1])
+
+
+GROUPED = {CNN1D: GroupedCNN1D, LSTMNet: GroupedLSTMNet, CNNLSTM: GroupedCNNLSTM}
+
+
+def group_models(models: Sequence[nn.Module], generators: Sequence[torch.Generator]) -> _GroupedModel:
+    """The grouped model of G ordinary models of one class (``GROUPED``); ``generators[g]``: member g's dropout."""
+    kinds = {type(m) for m in models}
+    if len(kinds) != 1 or next(iter(kinds)) not in GROUPED:
+        raise ValueError(f"group_models needs models of one of {[k.__name__ for k in GROUPED]}, got {kinds}")
+    if len(generators) != len(models):
+        raise ValueError(f"{len(generators)} dropout generators for {len(models)} models")
+    return GROUPED[next(iter(kinds))].from_models(models, generators)
