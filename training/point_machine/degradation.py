@@ -22,7 +22,7 @@ from training.point_machine.config import Config
 from training.point_machine.data import SPLITS, Sequences, load_sequences, make_windows
 from training.point_machine.evaluate import mean_std, regression_metrics
 from training.point_machine.models import MODELS as DEEP_MODELS
-from training.point_machine.store import dataset_info, log, stamp
+from training.point_machine.store import dataset_info, group_state_path, log, stamp
 
 
 def window_summary(x: np.ndarray) -> np.ndarray:
@@ -113,7 +113,7 @@ def _fit_regressors(cfg: Config, scaled: dict[str, np.ndarray], truth: dict[str,
 
 def _fit_forecasters(cfg: Config, scaled: dict[str, np.ndarray], truth: dict[str, np.ndarray],
                      test_windows: dict[int, np.ndarray]) -> tuple[dict[str, Any], dict, dict]:
-    """The three deep forecasters over every seed.
+    """The three deep forecasters, every seed of a model trained together (``train.train_group``).
 
     Args:
         cfg: the study configuration.
@@ -131,23 +131,24 @@ def _fit_forecasters(cfg: Config, scaled: dict[str, np.ndarray], truth: dict[str
     for name in DEEP_MODELS:
         runs = []
         trajectories[name], valid_predictions[name] = {}, []
-        for seed in cfg.seeds:
-            log(f"degradation: {name} seed {seed}")
-            trained = deep.train(name, "regression", (scaled["train"], truth["train"]),
-                                 (scaled["valid"], truth["valid"]), n_outputs=1, seed=seed,
-                                 max_epochs=cfg.deg_max_epochs, patience=cfg.deg_patience,
-                                 batch_size=cfg.batch_size, learning_rate=cfg.learning_rate,
-                                 max_steps=cfg.max_steps or None, progress=cfg.progress,
-                                 label=f"deg {name} s{seed}", device=cfg.device, resume=cfg.resume,
-                                 state_path=cfg.out_dir / "models" / f"deg-{name}-s{seed}.state.pt",
-                                 key={**cfg.piece_key("degradation"), "model": name, "seed": seed})
-            predicted = deep.predict(trained.model, scaled["test"])[:, 0]
-            valid_predictions[name].append(deep.predict(trained.model, scaled["valid"])[:, 0])
+        log(f"degradation: {name} seeds {', '.join(map(str, cfg.seeds))} (trained together)")
+        trained = deep.train_group(name, "regression", (scaled["train"], truth["train"]),
+                                   (scaled["valid"], truth["valid"]), n_outputs=1, seeds=cfg.seeds,
+                                   max_epochs=cfg.deg_max_epochs, patience=cfg.deg_patience,
+                                   batch_size=cfg.batch_size, learning_rate=cfg.learning_rate,
+                                   max_steps=cfg.max_steps or None, progress=cfg.progress, label=f"deg {name}",
+                                   device=cfg.device, resume=cfg.resume,
+                                   state_path=group_state_path(cfg, f"deg-{name}", cfg.seeds),
+                                   key={**cfg.piece_key("degradation"), "model": name, "seeds": list(cfg.seeds)})
+        for seed, member in zip(cfg.seeds, trained, strict=True):
+            predicted = deep.predict(member.model, scaled["test"])[:, 0]
+            valid_predictions[name].append(deep.predict(member.model, scaled["valid"])[:, 0])
             for k, x in test_windows.items():
-                trajectories[name].setdefault(k, []).append(deep.predict(trained.model, x)[:, 0])
+                trajectories[name].setdefault(k, []).append(deep.predict(member.model, x)[:, 0])
             runs.append({"seed": seed, **regression_metrics(truth["test"], predicted),
-                         "epochs_run": len(trained.history["train_loss"]), "best_epoch": trained.best_epoch,
-                         "train_seconds": trained.train_seconds, "history": trained.history})
+                         "epochs_run": len(member.history["train_loss"]), "best_epoch": member.best_epoch,
+                         "train_seconds": member.train_seconds, "trained_with_seeds": list(cfg.seeds),
+                         "history": member.history})
             log(f"  {name} seed {seed}: R2 {runs[-1]['r2']:.4f} ({runs[-1]['epochs_run']} epochs)")
         models[name] = {"seeds": runs}
     return models, trajectories, valid_predictions

@@ -30,7 +30,7 @@ from training.point_machine.evaluate import (
     mean_std,
 )
 from training.point_machine.models import MODELS as DEEP_MODELS
-from training.point_machine.store import dataset_info, log, model_path, read_json, stamp
+from training.point_machine.store import dataset_info, group_state_path, log, model_path, read_json, stamp
 
 
 def prepare_classification(cfg: Config, curves: CurveSet, fraction: float) -> dict[str, Any]:
@@ -108,36 +108,45 @@ def _fit_classical(cfg: Config, sets: dict[str, Any], names: list[str], fraction
 
 
 def _fit_deep(cfg: Config, sets: dict[str, Any], names: list[str], fraction: float) -> dict[str, Any]:
-    """1D-CNN, LSTM and CNN-LSTM on the (SMOTE-balanced) curves, once per seed, tested and saved."""
+    """1D-CNN, LSTM and CNN-LSTM on the (SMOTE-balanced) curves, every seed of a model trained together."""
     train_set = (deep_input(sets["curves_train"]), sets["y_curves_train"].astype(np.int64))
     valid_set = (deep_input(sets["valid"].x), sets["valid"].y.astype(np.int64))
     test = (deep_input(sets["test"].x), sets["test"].y)
-    return {name: {"seeds": [_fit_deep_seed(cfg, name, seed, fraction, train_set, valid_set, test, names)
-                             for seed in cfg.seeds]} for name in DEEP_MODELS}
+    return {name: {"seeds": _fit_deep_seeds(cfg, name, fraction, train_set, valid_set, test, names)}
+            for name in DEEP_MODELS}
 
 
-def _fit_deep_seed(cfg: Config, name: str, seed: int, fraction: float, train_set: tuple, valid_set: tuple,
-                   test: tuple, names: list[str]) -> dict[str, Any]:
-    """One deep classifier, one seed: train with early stopping, test, save; its metrics and history."""
-    log(f"classification {fraction:.0%}: {name} seed {seed}")
-    path = model_path(cfg, name, fraction, seed)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    trained = deep.train(name, "classification", train_set, valid_set, n_outputs=len(names), seed=seed,
-                         max_epochs=cfg.max_epochs, patience=cfg.patience, batch_size=cfg.batch_size,
-                         learning_rate=cfg.learning_rate, max_steps=cfg.max_steps or None,
-                         progress=cfg.progress, label=f"{name} f{fraction:.2f} s{seed}", device=cfg.device,
-                         state_path=path.with_suffix(".state.pt"), resume=cfg.resume,
-                         key={**cfg.piece_key("classification"), "model": name, "fraction": fraction, "seed": seed})
-    metrics = classification_metrics(test[1], deep.predict(trained.model, test[0]).argmax(axis=1), names)
-    torch.save({"model": name, "state": {k: v.cpu() for k, v in trained.model.state_dict().items()},
-                "n_samples": cfg.n_samples, "n_classes": len(names)}, path)
-    run = {"seed": seed, **metrics, "epochs_run": len(trained.history["train_loss"]),
-           "best_epoch": trained.best_epoch, "train_seconds": trained.train_seconds,
-           "history": trained.history, "path": str(path), "size_bytes": deep.model_bytes(trained.model),
-           "n_parameters": int(sum(p.numel() for p in trained.model.parameters()))}
-    log(f"  {name} seed {seed}: macro-F1 {metrics['macro_f1']:.4f} after {run['epochs_run']} epochs "
-        f"(best {trained.best_epoch}, {trained.train_seconds:.0f} s)")
-    return run
+def _fit_deep_seeds(cfg: Config, name: str, fraction: float, train_set: tuple, valid_set: tuple, test: tuple,
+                    names: list[str]) -> list[dict[str, Any]]:
+    """One deep classifier, every seed in one grouped training: train with early stopping, test, save each seed.
+
+    Each seed's model is saved alone at its ``model_path`` (an ordinary state dict); the group's training state
+    goes to ``group_state_path`` (resumable).
+    """
+    log(f"classification {fraction:.0%}: {name} seeds {', '.join(map(str, cfg.seeds))} (trained together)")
+    tag = f"{name}-f{int(round(fraction * 100)):03d}"
+    trained = deep.train_group(name, "classification", train_set, valid_set, n_outputs=len(names), seeds=cfg.seeds,
+                               max_epochs=cfg.max_epochs, patience=cfg.patience, batch_size=cfg.batch_size,
+                               learning_rate=cfg.learning_rate, max_steps=cfg.max_steps or None,
+                               progress=cfg.progress, label=f"{name} f{fraction:.2f}", device=cfg.device,
+                               state_path=group_state_path(cfg, tag, cfg.seeds), resume=cfg.resume,
+                               key={**cfg.piece_key("classification"), "model": name, "fraction": fraction,
+                                    "seeds": list(cfg.seeds)})
+    runs = []
+    for seed, member in zip(cfg.seeds, trained, strict=True):
+        path = model_path(cfg, name, fraction, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        metrics = classification_metrics(test[1], deep.predict(member.model, test[0]).argmax(axis=1), names)
+        torch.save({"model": name, "state": {k: v.cpu() for k, v in member.model.state_dict().items()},
+                    "n_samples": cfg.n_samples, "n_classes": len(names)}, path)
+        runs.append({"seed": seed, **metrics, "epochs_run": len(member.history["train_loss"]),
+                     "best_epoch": member.best_epoch, "train_seconds": member.train_seconds,
+                     "trained_with_seeds": list(cfg.seeds), "history": member.history, "path": str(path),
+                     "size_bytes": deep.model_bytes(member.model),
+                     "n_parameters": int(sum(p.numel() for p in member.model.parameters()))})
+        log(f"  {name} seed {seed}: macro-F1 {metrics['macro_f1']:.4f} after {runs[-1]['epochs_run']} epochs "
+            f"(best {member.best_epoch}, {member.train_seconds:.0f} s with {len(cfg.seeds)} seeds together)")
+    return runs
 
 
 def run_classification(cfg: Config) -> dict[str, Any]:

@@ -32,6 +32,14 @@ def model_path(cfg: Config, name: str, fraction: float, seed: int | None) -> Pat
     return cfg.out_dir / "models" / (tag + (".pt" if seed is not None else ".pkl"))
 
 
+def group_state_path(cfg: Config, tag: str, seeds: tuple[int, ...]) -> Path:
+    """Training state of the seeds of one deep model trained together: ``<out>/models/<tag>-s<s1>-<s2>....state.pt``.
+
+    ``tag``: the model and its experiment, e.g. ``cnn-f100`` (classification at 100 %) or ``deg-cnn``.
+    """
+    return cfg.out_dir / "models" / f"{tag}-s{'-'.join(str(s) for s in seeds)}.state.pt"
+
+
 def dataset_info(path: str) -> dict[str, Any]:
     """Identity of a dataset for the results: path, manifest sha256, root seed, run count and run range."""
     manifest = load_manifest(Path(path))
