@@ -240,19 +240,34 @@ def _twin() -> dict[str, Any]:
             "n_train": _n_train("data/armpi_fpv", cfg.span, True)}
 
 
-def _point_machine(name: str) -> dict[str, Any]:
+def _point_machine(name: str) -> list[dict[str, Any]]:
+    """A point-machine classifier as the study trains it (3 seeds grouped, and 1) and one ordinary model (``nn``)."""
     from training.point_machine import train as deep
-    from training.point_machine.models import build_model
+    from training.point_machine.models import build_model, group_models
 
     rng, n, batch = np.random.default_rng(0), 512, 64
     x, y = rng.random((n, 1, 4000), dtype=np.float32), rng.integers(0, 5, n)
+    n_train = _n_train("data/point_machine", 1, False)
     model = build_model(name, "classification", 1, 4000, 5)
     xb, yb = torch.from_numpy(x[:batch]), torch.from_numpy(y[:batch])
-    return {"train": lambda: deep.train(name, "classification", (x, y), (x[:64], y[:64]), n_outputs=5, seed=0,
+    out = [{"train": lambda: deep.train(name, "classification", (x, y), (x[:64], y[:64]), n_outputs=5, seed=0,
                                         max_epochs=1, patience=1, progress=False),
-            "n": n, "batch": batch, "model": model,
-            "step": lambda: nn.functional.cross_entropy(model(xb), yb).backward(),
-            "n_train": _n_train("data/point_machine", 1, False)}
+            "n": n, "batch": batch, "groups": "nn", "model": model,
+            "step": lambda: nn.functional.cross_entropy(model(xb), yb).backward(), "n_train": n_train}]
+    for seeds in ((0,), (0, 1, 2)):
+        groups = len(seeds)
+        group = group_models([build_model(name, "classification", 1, 4000, 5) for _ in seeds],
+                             [torch.Generator() for _ in seeds])
+        xg = torch.from_numpy(x[:groups * batch]).view(groups, batch, 1, 4000)
+        yg = torch.from_numpy(y[:groups * batch])
+        out.append({"train": lambda seeds=seeds: deep.train_group(name, "classification", (x, y), (x[:64], y[:64]),
+                                                                  n_outputs=5, seeds=seeds, max_epochs=1,
+                                                                  patience=1, progress=False),
+                    "n": n, "batch": batch, "groups": groups, "model": group,
+                    "step": lambda m=group, xg=xg, yg=yg: nn.functional.cross_entropy(
+                        m(xg).flatten(0, 1), yg, reduction="sum").div(batch).backward(),
+                    "n_train": n_train})
+    return out
 
 
 #: Study model -> its setup: a dict, or a list of dicts (variants, e.g. grouped and not) measured side by side.

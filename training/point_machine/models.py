@@ -280,16 +280,23 @@ class MemberLSTM(GroupedLSTM):
     """``GroupedLSTM`` run member by member through PyTorch's fused LSTM kernel.
 
     The same parameters and gate order as ``GroupedLSTM`` (member g's slices are an ``nn.LSTM``'s); its forward
-    calls ``torch.lstm`` (what ``nn.LSTM`` calls) once per member instead of stepping the cell in Python: on a CPU
-    the fused kernel is 4-5x faster at this study's sizes than ``GroupedLSTM``'s time loop for all members at once.
+    calls a weightless ``nn.LSTM`` (``kernel``: no parameters of its own, nothing in the state dict) once per member
+    with that member's slices (``torch.func.functional_call``), instead of ``GroupedLSTM``'s step loop over all
+    members at once: on a CPU the fused kernel is about twice as fast at this study's sizes. Anything that hooks
+    ``nn.LSTM`` layers (the FLOP bound of ``benchmarks.training``) sees G calls of ``kernel``.
     """
+
+    def __init__(self, input_size: int, hidden_size: int, groups: int):
+        super().__init__(input_size, hidden_size, groups)
+        self.kernel = nn.LSTM(input_size, hidden_size, batch_first=True)
+        for name in ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
+            delattr(self.kernel, name)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
         """(G, B, T, in) -> (outputs of every step (G, B, T, h), None); zero initial states."""
-        zeros = x.new_zeros(1, x.shape[1], self.hidden_size)
-        outputs = [torch.lstm(x[g], (zeros, zeros),
-                              (self.weight_ih[g], self.weight_hh[g], self.bias_ih[g], self.bias_hh[g]),
-                              True, 1, 0.0, self.training, False, True)[0] for g in range(self.groups)]
+        names = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
+        outputs = [torch.func.functional_call(self.kernel, {f"{n}_l0": getattr(self, n)[g] for n in names},
+                                              (x[g],))[0] for g in range(self.groups)]
         return _stack_like(outputs), None
 
 
