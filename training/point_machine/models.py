@@ -250,7 +250,8 @@ class GroupedConvFeatures(nn.ModuleList):
             if pool > 1:
                 side = F.max_pool2d(side, (1, pool), ceil_mode=True)
             side = F.relu(side)
-        return side.mean(dim=(2, 3)).view(b, g, -1).transpose(0, 1)
+        # a sum (then / L), not a mean: its gradient is a broadcast view, cheap for the ReLU backward in channels-last
+        return (side.sum(dim=(2, 3)) / side.shape[-1]).view(b, g, -1).transpose(0, 1)
 
     def member(self, g: int) -> nn.Sequential:
         """Member g as an ordinary ``nn.Sequential`` of ``conv_block`` (its weights and running statistics)."""
