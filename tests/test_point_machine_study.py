@@ -261,6 +261,8 @@ def test_all_runs_end_to_end_on_tiny_datasets(tiny, tmp_path):
     assert set(cls["models"]) == {"logreg", "svm", "rf", "cnn", "lstm", "cnn_lstm"}
     assert cls["feature_names"] == list(FEATURE_NAMES)
     assert [s["epochs_run"] for s in cls["models"]["cnn"]["seeds"]] == [2, 2]
+    assert [s["trained_with_seeds"] for s in cls["models"]["cnn"]["seeds"]] == [[0, 1], [0, 1]]
+    assert (out / "models" / "cnn-f100-s0-1.state.pt").exists() and (out / "models" / "deg-lstm-s0-1.state.pt").exists()
     assert set(metrics["reduced"]["fractions"]) == {"1.0", "0.5"}
     assert not (out / "reduced.in_progress.json").exists()  # a partial Table 8 never carries the piece key
     assert metrics["cross"]["n_records"] == load_manifest(tiny["b"])["n_runs"]

@@ -186,7 +186,10 @@ def run_cross(cfg: Config) -> dict[str, Any]:
 
 
 def run_efficiency(cfg: Config) -> dict[str, Any]:
-    """Table 7: training time (from ``classification``), inference ms per record at batch 1, model size."""
+    """Table 7: training time (from ``classification``), inference ms per record at batch 1, model size.
+
+    A deep model's seeds train together (``train.train_group``): its training time is the group's wall time.
+    """
     curves = load_curves(Path(cfg.data), cfg.cache_dir, cfg.n_samples)
     test = curves.part("test")
     trained = read_json(cfg, "classification")["models"]
@@ -205,7 +208,8 @@ def run_efficiency(cfg: Config) -> dict[str, Any]:
             "inference": timing, "train_seconds": mean_std([s["train_seconds"] for s in seeds]),
             "epochs_run": mean_std([s["epochs_run"] for s in seeds]),
             "seconds_per_epoch": mean_std([float(np.mean(s["history"]["seconds"])) for s in seeds]),
-            "size_mb": deep.model_bytes(model) / 1e6, "n_parameters": seeds[0]["n_parameters"]}
+            "size_mb": deep.model_bytes(model) / 1e6, "n_parameters": seeds[0]["n_parameters"],
+            "trained_with_seeds": seeds[0].get("trained_with_seeds")}  # train_seconds: the group's wall time
         log(f"efficiency {name}: {timing['median_ms']:.2f} ms per record (batch 1)")
     write_json(cfg.out_dir / "efficiency.json", result)
     return result
