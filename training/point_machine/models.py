@@ -284,7 +284,8 @@ class MemberLSTM(GroupedLSTM):
     calls a weightless ``nn.LSTM`` (``kernel``: no parameters of its own, nothing in the state dict) once per member
     with that member's slices (``torch.func.functional_call``), instead of ``GroupedLSTM``'s step loop over all
     members at once: on a CPU the fused kernel is about twice as fast at this study's sizes. Anything that hooks
-    ``nn.LSTM`` layers (the FLOP bound of ``benchmarks.training``) sees G calls of ``kernel``.
+    ``nn.LSTM`` layers (the FLOP bound of ``benchmarks.training``) sees G calls of ``kernel``. On another device it
+    is ``GroupedLSTM`` (cuDNN would flatten the member slices it is handed in place).
     """
 
     def __init__(self, input_size: int, hidden_size: int, groups: int):
@@ -295,6 +296,8 @@ class MemberLSTM(GroupedLSTM):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
         """(G, B, T, in) -> (outputs of every step (G, B, T, h), None); zero initial states."""
+        if x.device.type != "cpu":
+            return super().forward(x)
         names = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
         outputs = [torch.func.functional_call(self.kernel, {f"{n}_l0": getattr(self, n)[g] for n in names},
                                               (x[g],))[0] for g in range(self.groups)]
