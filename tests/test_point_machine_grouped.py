@@ -123,3 +123,22 @@ def test_an_interrupted_group_resumes_to_bit_equal_weights(tmp_path, cut_trainin
         assert a.history["valid_loss"] == b.history["valid_loss"]
         for (name, x), y in zip(a.model.state_dict().items(), b.model.state_dict().values(), strict=True):
             assert torch.equal(x, y), name  # BatchNorm running statistics included
+
+
+def test_a_grouped_step_reuses_freed_memory_without_page_faults():
+    resource = pytest.importorskip("resource")
+    if not deep.keep_freed_memory():
+        pytest.skip("not glibc's malloc")
+    torch.set_num_threads(1)
+    models, generators = _members("cnn", "classification")
+    group = group_models(models, generators).train()
+    x = torch.randn(3, 64, 1, 1000)  # activations of 6 MB, freed and allocated again in another order each step
+
+    def step() -> int:
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        group(x).sum().backward()
+        return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+    for _ in range(4):  # the heap grows to what a step needs
+        step()
+    assert sum(step() for _ in range(4)) < 6000  # glibc's defaults: 17,000-25,000 (freed blocks unmapped)

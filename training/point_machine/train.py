@@ -14,6 +14,7 @@ it after the build) and its batches from its own shuffling generator, and stops 
 
 from __future__ import annotations
 
+import ctypes
 import io
 import time
 from collections.abc import Iterable
@@ -167,6 +168,8 @@ def train_group(name: str, task: str, train_set: tuple[np.ndarray, np.ndarray],
         ``train_seconds`` is the group's wall time over the epochs that member trained (every sitting).
     """
     where = pieces.resolve_device(device)
+    if where.type == "cpu":
+        keep_freed_memory()
     x_train, y_train = train_set
     models, dropout = [], []
     for seed in seeds:
@@ -196,6 +199,22 @@ def train_group(name: str, task: str, train_set: tuple[np.ndarray, np.ndarray],
                        state_path=state_path, resume=resume, key=key, label=label)
     return [TrainResult(group.member(g).eval(), f.history, f.best_epoch, f.train_seconds)
             for g, f in enumerate(fitted)]
+
+
+def keep_freed_memory() -> bool:
+    """Ask glibc's malloc to keep freed memory for the next allocation of the same size (this process, from now on).
+
+    A grouped step allocates activations of tens of MB; by default glibc returns such freed blocks to the system
+    (mmap, heap trimming) and the next step faults every page in again (about a fifth of a grouped CNN step on this
+    CPU). Allocations up to 32 MiB then come from the heap (``M_MMAP_THRESHOLD``) and the heap is not trimmed below
+    2 GiB of free memory (``M_TRIM_THRESHOLD``). Returns whether the C library took both settings (False where it is
+    not glibc).
+    """
+    try:
+        libc = ctypes.CDLL(None)  # the C library this process runs on
+        return bool(libc.mallopt(-3, 32 << 20)) and bool(libc.mallopt(-1, (1 << 31) - 1))  # M_MMAP/TRIM_THRESHOLD
+    except (OSError, AttributeError, TypeError):
+        return False
 
 
 def _dropout_generator(seed: int, device: torch.device) -> torch.Generator:
