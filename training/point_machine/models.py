@@ -14,6 +14,8 @@ normal, ReLU gain) for convolutions, Xavier (uniform) for dense layers; LSTM cel
 (``training.grouped``): input ``(G, batch, n_channels, length)``, output ``(G, batch, n_outputs)``, member g
 computing what its ordinary model computes. ``from_models`` stacks G ordinary models built under their seeds (so a
 member's initialisation is the ordinary model's) and ``member(g)`` gives member g back as an ordinary model.
+Their convolution blocks run channels-last and their LSTMs through the fused kernel (``GroupedConvFeatures``,
+``MemberLSTM``): about twice the training throughput of the ordinary models on a CPU, for the same results.
 """
 
 from __future__ import annotations
@@ -215,11 +217,12 @@ class GroupedConvFeatures(nn.ModuleList):
     """G ``conv_block`` stacks and their global average pooling: ``(G, B, C, L)`` -> ``(G, B, C')``.
 
     Item i holds block i's ``GroupedConv1d`` (``[i][0]``) and ``GroupedBatchNorm1d`` (``[i][1]``), so the state dict
-    names are an ordinary stack's (``nn.Sequential`` of ``conv_block``) with a member axis first. The members'
-    channels lie side by side in one channels-last tensor ``(B, G * C, 1, L)`` through every block: one ``conv2d``
-    with ``groups=G``, one ``batch_norm`` (per-channel statistics are per-member statistics), the max pooling
-    before the ReLU (the two commute). On a CPU this layout is about twice as fast as the grouped layers' own
-    ``(G, B, C, L)`` path, whose transposes and channels-first batch norm and pooling dominate small convolutions.
+    names are an ordinary stack's (``nn.Sequential`` of ``conv_block``) with a member axis first. The members run
+    one after another on their slices of the parameters, each in a channels-last tensor ``(B, C, 1, L)``: a
+    ``conv2d`` of height 1, ``batch_norm``, the max pooling before the ReLU (the two commute) and a sum over the
+    length. Measured on a CPU at this study's sizes: channels-last batch norm and pooling are about twice as fast
+    as channels-first, and one convolution with ``groups=G`` is slower than G convolutions, whose activations are
+    large enough that G calls cost nothing more.
     """
 
     def __init__(self, convs: Sequence[GroupedConv1d], norms: Sequence[GroupedBatchNorm1d], pools: Sequence[int]):
@@ -239,19 +242,24 @@ class GroupedConvFeatures(nn.ModuleList):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(G, B, C, L)`` -> ``(G, B, C')``: the blocks, then the mean over the length."""
-        g, b, c, length = x.shape
-        side = x.transpose(0, 1).reshape(b, g * c, 1, length).contiguous(memory_format=torch.channels_last)
-        for (conv, norm), pool in zip(self, self.pools, strict=True):
-            weight = conv.weight.reshape(g * conv.out_channels, conv.in_channels, 1, conv.kernel_size)
-            padding = conv.padding if isinstance(conv.padding, str) else (0, conv.padding)
-            side = F.conv2d(side, weight, None if conv.bias is None else conv.bias.reshape(-1), (1, conv.stride),
-                            padding, 1, g)
-            side = _batch_norm(norm, side)
-            if pool > 1:
-                side = F.max_pool2d(side, (1, pool), ceil_mode=True)
-            side = F.relu(side)
-        # a sum (then / L), not a mean: its gradient is a broadcast view, cheap for the ReLU backward in channels-last
-        return (side.sum(dim=(2, 3)) / side.shape[-1]).view(b, g, -1).transpose(0, 1)
+        momenta = [_momentum(norm) for _, norm in self]
+        outputs = []
+        for g in range(x.shape[0]):
+            y = x[g].unsqueeze(2).contiguous(memory_format=torch.channels_last)
+            for (conv, norm), pool, momentum in zip(self, self.pools, momenta, strict=True):
+                padding = conv.padding if isinstance(conv.padding, str) else (0, conv.padding)
+                y = F.conv2d(y, conv.weight[g].unsqueeze(2), None if conv.bias is None else conv.bias[g],
+                             (1, conv.stride), padding)
+                y = y.contiguous(memory_format=torch.channels_last)  # a one-channel input gives channels-first
+                y = F.batch_norm(y, *(None if t is None else t[g] for t in (norm.running_mean, norm.running_var,
+                                                                           norm.weight, norm.bias)),
+                                 norm.training or not norm.track_running_stats, momentum, norm.eps)
+                if pool > 1:
+                    y = F.max_pool2d(y, (1, pool), ceil_mode=True)
+                y = F.relu(y)
+            # a sum (then / L), not a mean: its gradient is a broadcast view, cheap for the ReLU backward
+            outputs.append(y.sum(dim=(2, 3)) / y.shape[-1])
+        return torch.stack(outputs)
 
     def member(self, g: int) -> nn.Sequential:
         """Member g as an ordinary ``nn.Sequential`` of ``conv_block`` (its weights and running statistics)."""
@@ -264,17 +272,17 @@ class GroupedConvFeatures(nn.ModuleList):
         return nn.Sequential(*blocks)
 
 
-def _batch_norm(norm: GroupedBatchNorm1d, side: torch.Tensor) -> torch.Tensor:
-    """``norm`` (its parameters, buffers and momentum rule) applied to the side-by-side layout ``(B, G * C, ...)``."""
+def _momentum(norm: GroupedBatchNorm1d) -> float:
+    """The momentum of ``norm``'s running statistics for this batch (counting the batch when training).
+
+    As ``GroupedBatchNorm1d`` (and ``nn.BatchNorm1d``): ``momentum``, or the cumulative average when it is None.
+    """
     momentum = 0.0 if norm.momentum is None else norm.momentum
     if norm.training and norm.track_running_stats:
         norm.num_batches_tracked.add_(1)
-        if norm.momentum is None:  # cumulative average, as nn.BatchNorm1d
+        if norm.momentum is None:
             momentum = 1.0 / float(norm.num_batches_tracked[0])
-    flat = {name: None if t is None else t.reshape(-1) for name, t in
-            (("mean", norm.running_mean), ("var", norm.running_var), ("weight", norm.weight), ("bias", norm.bias))}
-    return F.batch_norm(side, flat["mean"], flat["var"], flat["weight"], flat["bias"],
-                        norm.training or not norm.track_running_stats, momentum, norm.eps)
+    return momentum
 
 
 class MemberLSTM(GroupedLSTM):
