@@ -14,8 +14,8 @@ normal, ReLU gain) for convolutions, Xavier (uniform) for dense layers; LSTM cel
 (``training.grouped``): input ``(G, batch, n_channels, length)``, output ``(G, batch, n_outputs)``, member g
 computing what its ordinary model computes. ``from_models`` stacks G ordinary models built under their seeds (so a
 member's initialisation is the ordinary model's) and ``member(g)`` gives member g back as an ordinary model.
-Their convolution blocks run channels-last and their LSTMs through the fused kernel (``GroupedConvFeatures``,
-``MemberLSTM``): about twice the training throughput of the ordinary models on a CPU, for the same results.
+Their convolution blocks run channels-last (``GroupedConvFeatures``): about twice the training throughput of the
+ordinary convolutional models on a CPU, for the same results.
 """
 
 from __future__ import annotations
@@ -286,38 +286,24 @@ def _momentum(norm: GroupedBatchNorm1d) -> float:
 
 
 class MemberLSTM(GroupedLSTM):
-    """``GroupedLSTM`` run member by member through PyTorch's fused LSTM kernel.
+    """``GroupedLSTM`` whose output keeps in each member's slice the memory layout of ``nn.LSTM``'s output.
 
-    The same parameters and gate order as ``GroupedLSTM`` (member g's slices are an ``nn.LSTM``'s); its forward
-    calls a weightless ``nn.LSTM`` (``kernel``: no parameters of its own, nothing in the state dict) once per member
-    with that member's slices (``torch.func.functional_call``), instead of ``GroupedLSTM``'s step loop over all
-    members at once: on a CPU the fused kernel is about twice as fast at this study's sizes. Anything that hooks
-    ``nn.LSTM`` layers (the FLOP bound of ``benchmarks.training``) sees G calls of ``kernel``. On another device it
-    is ``GroupedLSTM`` (cuDNN would flatten the member slices it is handed in place).
+    The same parameters, kernel (``torch.lstm`` per member) and results; only the stacking differs: ``nn.LSTM``'s
+    batch-first output on a CPU is time-major in memory and a dropout mask is drawn in memory order, so a dropout on
+    this output draws, member by member, the masks a dropout draws on the ordinary model's.
     """
-
-    def __init__(self, input_size: int, hidden_size: int, groups: int):
-        super().__init__(input_size, hidden_size, groups)
-        self.kernel = nn.LSTM(input_size, hidden_size, batch_first=True)
-        for name in ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
-            delattr(self.kernel, name)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
         """(G, B, T, in) -> (outputs of every step (G, B, T, h), None); zero initial states."""
-        if x.device.type != "cpu":
-            return super().forward(x)
-        names = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
-        outputs = [torch.func.functional_call(self.kernel, {f"{n}_l0": getattr(self, n)[g] for n in names},
-                                              (x[g],))[0] for g in range(self.groups)]
+        h0 = x.new_zeros(1, x.shape[1], self.hidden_size)
+        weights = zip(self.weight_ih, self.weight_hh, self.bias_ih, self.bias_hh, strict=True)
+        outputs = [torch.lstm(x[g], (h0, h0), params, True, 1, 0.0, self.training, False, True)[0]
+                   for g, params in enumerate(weights)]
         return _stack_like(outputs), None
 
 
 def _stack_like(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
-    """``torch.stack`` on a new first axis that keeps each tensor's memory layout in its slice.
-
-    ``nn.LSTM``'s batch-first output on a CPU is laid out time-major; a dropout mask is drawn in memory order, so
-    a member's mask equals its ordinary model's only when the member's slice is laid out as the ordinary output.
-    """
+    """``torch.stack`` on a new first axis that keeps each tensor's memory layout in its slice."""
     first = tensors[0]
     order = sorted(range(first.dim()), key=lambda d: -first.stride(d))  # outermost dimension in memory first
     stacked = torch.stack([t.permute(order) for t in tensors])
