@@ -9,12 +9,32 @@ The paper gives the filters, the LSTM widths, the dense widths of the 1D-CNN and
 factors, the LSTM's dense width and the CNN-LSTM's segment length are not given: the defaults here are our choice
 (docs/point_machine_study.md) and all of them are constructor arguments. Initialisation as in the paper: He (Kaiming
 normal, ReLU gain) for convolutions, Xavier (uniform) for dense layers; LSTM cells keep PyTorch's default.
+
+``GroupedCNN1D``, ``GroupedLSTMNet`` and ``GroupedCNNLSTM`` are G such models (one per seed) trained together
+(``training.grouped``): input ``(G, batch, n_channels, length)``, output ``(G, batch, n_outputs)``, member g
+computing what its ordinary model computes. ``from_models`` stacks G ordinary models built under their seeds (so a
+member's initialisation is the ordinary model's) and ``member(g)`` gives member g back as an ordinary model.
+Their convolution blocks run channels-last (``GroupedConvFeatures``): about twice the training throughput of the
+ordinary convolutional models on a CPU, for the same results.
 """
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Sequence
+
 import torch
 from torch import nn
+from torch.nn import functional as F  # noqa: N812 (torch's own alias)
+
+from training.grouped import (
+    GroupedBatchNorm1d,
+    GroupedConv1d,
+    GroupedDropout,
+    GroupedLinear,
+    GroupedLSTM,
+    member_state,
+)
 
 
 def init_weights(module: nn.Module) -> None:
@@ -188,3 +208,223 @@ def build_model(name: str, task: str, n_channels: int, length: int, n_outputs: i
     if curve:
         return CNNLSTM(n_channels, n_outputs, segment=100)
     return CNNLSTM(n_channels, n_outputs, segment=min(10, length), kernels=(3, 3), strides=(1, 1), pools=(2, 2))
+
+
+# ------------------------------------------------------------------------------------------------- grouped
+
+
+class GroupedConvFeatures(nn.ModuleList):
+    """G ``conv_block`` stacks and their global average pooling: ``(G, B, C, L)`` -> ``(G, B, C')``.
+
+    Item i holds block i's ``GroupedConv1d`` (``[i][0]``) and ``GroupedBatchNorm1d`` (``[i][1]``), so the state dict
+    names are an ordinary stack's (``nn.Sequential`` of ``conv_block``) with a member axis first. The members run
+    one after another on their slices of the parameters, each in a channels-last tensor ``(B, C, 1, L)``: a
+    ``conv2d`` of height 1, ``batch_norm``, the max pooling before the ReLU (the two commute) and a sum over the
+    length. Measured on a CPU at this study's sizes: channels-last batch norm and pooling are about twice as fast
+    as channels-first, and one convolution with ``groups=G`` is slower than G convolutions, whose activations are
+    large enough that G calls cost nothing more.
+    """
+
+    def __init__(self, convs: Sequence[GroupedConv1d], norms: Sequence[GroupedBatchNorm1d], pools: Sequence[int]):
+        super().__init__(nn.ModuleList([conv, norm]) for conv, norm in zip(convs, norms, strict=True))
+        self.pools = tuple(pools)
+        self.groups = convs[0].groups
+
+    @classmethod
+    def from_stacks(cls, stacks: Sequence[nn.Sequential]) -> GroupedConvFeatures:
+        """G ordinary ``nn.Sequential`` of ``conv_block`` (conv, BatchNorm, ReLU[, MaxPool]) stacked."""
+        convs, norms, pools = [], [], []
+        for blocks in zip(*stacks, strict=True):
+            convs.append(GroupedConv1d.from_modules([b[0] for b in blocks]))
+            norms.append(GroupedBatchNorm1d.from_modules([b[1] for b in blocks]))
+            pools.append(blocks[0][3].kernel_size if len(blocks[0]) > 3 else 1)
+        return cls(convs, norms, pools)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, C, L)`` -> ``(G, B, C')``: the blocks, then the mean over the length."""
+        momenta = [_momentum(norm) for _, norm in self]
+        outputs = []
+        for g in range(x.shape[0]):
+            y = x[g].unsqueeze(2).contiguous(memory_format=torch.channels_last)
+            for (conv, norm), pool, momentum in zip(self, self.pools, momenta, strict=True):
+                padding = conv.padding if isinstance(conv.padding, str) else (0, conv.padding)
+                y = F.conv2d(y, conv.weight[g].unsqueeze(2), None if conv.bias is None else conv.bias[g],
+                             (1, conv.stride), padding)
+                y = y.contiguous(memory_format=torch.channels_last)  # a one-channel input gives channels-first
+                y = F.batch_norm(y, *(None if t is None else t[g] for t in (norm.running_mean, norm.running_var,
+                                                                           norm.weight, norm.bias)),
+                                 norm.training or not norm.track_running_stats, momentum, norm.eps)
+                if pool > 1:
+                    y = F.max_pool2d(y, (1, pool), ceil_mode=True)
+                y = F.relu(y)
+            # a sum (then / L), not a mean: its gradient is a broadcast view, cheap for the ReLU backward
+            outputs.append(y.sum(dim=(2, 3)) / y.shape[-1])
+        return torch.stack(outputs)
+
+    def member(self, g: int) -> nn.Sequential:
+        """Member g as an ordinary ``nn.Sequential`` of ``conv_block`` (its weights and running statistics)."""
+        blocks = []
+        for (conv, norm), pool in zip(self, self.pools, strict=True):
+            layers: list[nn.Module] = [conv.member(g), norm.member(g), nn.ReLU()]
+            if pool > 1:
+                layers.append(nn.MaxPool1d(pool, ceil_mode=True))
+            blocks.append(nn.Sequential(*layers))
+        return nn.Sequential(*blocks)
+
+
+def _momentum(norm: GroupedBatchNorm1d) -> float:
+    """The momentum of ``norm``'s running statistics for this batch (counting the batch when training).
+
+    As ``GroupedBatchNorm1d`` (and ``nn.BatchNorm1d``): ``momentum``, or the cumulative average when it is None.
+    """
+    momentum = 0.0 if norm.momentum is None else norm.momentum
+    if norm.training and norm.track_running_stats:
+        norm.num_batches_tracked.add_(1)
+        if norm.momentum is None:
+            momentum = 1.0 / float(norm.num_batches_tracked[0])
+    return momentum
+
+
+class MemberLSTM(GroupedLSTM):
+    """``GroupedLSTM`` whose output keeps in each member's slice the memory layout of ``nn.LSTM``'s output.
+
+    The same parameters, kernel (``torch.lstm`` per member) and results; only the stacking differs: ``nn.LSTM``'s
+    batch-first output on a CPU is time-major in memory and a dropout mask is drawn in memory order, so a dropout on
+    this output draws, member by member, the masks a dropout draws on the ordinary model's.
+    """
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
+        """(G, B, T, in) -> (outputs of every step (G, B, T, h), None); zero initial states."""
+        h0 = x.new_zeros(1, x.shape[1], self.hidden_size)
+        weights = zip(self.weight_ih, self.weight_hh, self.bias_ih, self.bias_hh, strict=True)
+        outputs = [torch.lstm(x[g], (h0, h0), params, True, 1, 0.0, self.training, False, True)[0]
+                   for g, params in enumerate(weights)]
+        return _stack_like(outputs), None
+
+
+def _stack_like(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
+    """``torch.stack`` on a new first axis that keeps each tensor's memory layout in its slice."""
+    first = tensors[0]
+    order = sorted(range(first.dim()), key=lambda d: -first.stride(d))  # outermost dimension in memory first
+    stacked = torch.stack([t.permute(order) for t in tensors])
+    return stacked.permute(0, *(1 + order.index(d) for d in range(first.dim())))
+
+
+def _grouped_sequential(sequences: Sequence[nn.Sequential], generators: Sequence[torch.Generator]) -> nn.Sequential:
+    """G ordinary ``Sequential`` of Linear / ReLU / Dropout stacked layer by layer (same indices, so same names)."""
+    layers: list[nn.Module] = []
+    for modules in zip(*sequences, strict=True):
+        first = modules[0]
+        if isinstance(first, nn.Linear):
+            layers.append(GroupedLinear.from_modules(modules))
+        elif isinstance(first, nn.Dropout):
+            layers.append(GroupedDropout(first.p, generators))
+        elif isinstance(first, nn.ReLU):
+            layers.append(nn.ReLU())
+        else:
+            raise TypeError(f"no grouped version of {type(first).__name__}")
+    return nn.Sequential(*layers)
+
+
+class _GroupedModel(nn.Module):
+    """What the three grouped models share: the ordinary architecture (``member``) and the member count."""
+
+    def __init__(self, models: Sequence[nn.Module]):
+        super().__init__()
+        if not models:
+            raise ValueError("a grouped model needs at least one member")
+        self.groups = len(models)
+        self._architecture = [copy.deepcopy(models[0])]  # a list: not a submodule, no member axis, not saved
+
+    def member(self, g: int) -> nn.Module:
+        """Member g as its ordinary model (a copy of its weights and running statistics), on this model's device.
+
+        The names of the grouped state dict are the ordinary model's (LSTM parameters without the ``_l0``).
+        """
+        ordinary = copy.deepcopy(self._architecture[0])
+        lstm = {name for name, m in self.named_modules() if isinstance(m, GroupedLSTM)}
+        state = {(f"{k}_l0" if k.rsplit(".", 1)[0] in lstm else k): v for k, v in member_state(self, g).items()}
+        ordinary.load_state_dict(state)
+        return ordinary.to(next(self.parameters()).device).train(self.training)
+
+
+class GroupedCNN1D(_GroupedModel):
+    """G ``CNN1D`` (one per seed): ``(G, B, n_channels, L)`` -> ``(G, B, n_outputs)``."""
+
+    def __init__(self, models: Sequence[CNN1D], generators: Sequence[torch.Generator]):
+        super().__init__(models)
+        self.features = GroupedConvFeatures.from_stacks([m.features for m in models])
+        self.head = _grouped_sequential([m.head for m in models], generators)
+
+    @classmethod
+    def from_models(cls, models: Sequence[CNN1D], generators: Sequence[torch.Generator]) -> GroupedCNN1D:
+        """G ordinary models stacked; ``generators[g]`` draws member g's dropout masks."""
+        return cls(models, generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, n_channels, L)`` -> ``(G, B, n_outputs)``."""
+        return self.head(self.features(x))
+
+
+class GroupedLSTMNet(_GroupedModel):
+    """G ``LSTMNet`` (one per seed): ``(G, B, C, L)`` -> ``(G, B, n_outputs)``."""
+
+    def __init__(self, models: Sequence[LSTMNet], generators: Sequence[torch.Generator]):
+        super().__init__(models)
+        self.n_steps = models[0].n_steps
+        self.lstm1 = MemberLSTM.from_modules([m.lstm1 for m in models])
+        self.lstm2 = MemberLSTM.from_modules([m.lstm2 for m in models])
+        self.dropout = GroupedDropout(models[0].dropout.p, generators)
+        self.head = _grouped_sequential([m.head for m in models], generators)
+
+    @classmethod
+    def from_models(cls, models: Sequence[LSTMNet], generators: Sequence[torch.Generator]) -> GroupedLSTMNet:
+        """G ordinary models stacked; ``generators[g]`` draws member g's dropout masks."""
+        return cls(models, generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, C, L)`` -> ``(G, B, n_outputs)``."""
+        g, b, c, length = x.shape
+        steps = x.reshape(g, b, self.n_steps, length // self.n_steps) if c == 1 else x.transpose(2, 3)
+        y, _ = self.lstm1(steps)
+        y, _ = self.lstm2(self.dropout(y))
+        return self.head(self.dropout(y[:, :, -1]))
+
+
+class GroupedCNNLSTM(_GroupedModel):
+    """G ``CNNLSTM`` (one per seed): ``(G, B, C, L)`` -> ``(G, B, n_outputs)``."""
+
+    def __init__(self, models: Sequence[CNNLSTM], generators: Sequence[torch.Generator]):
+        super().__init__(models)
+        self.segment = models[0].segment
+        self.cnn = GroupedConvFeatures.from_stacks([m.cnn for m in models])
+        self.lstm = MemberLSTM.from_modules([m.lstm for m in models])
+        self.head = _grouped_sequential([m.head for m in models], generators)
+
+    @classmethod
+    def from_models(cls, models: Sequence[CNNLSTM], generators: Sequence[torch.Generator]) -> GroupedCNNLSTM:
+        """G ordinary models stacked; ``generators[g]`` draws member g's dropout masks."""
+        return cls(models, generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(G, B, C, L)`` -> ``(G, B, n_outputs)``: every member's segments through one grouped CNN."""
+        g, b, c, length = x.shape
+        n_segments = length // self.segment
+        segments = x[..., :n_segments * self.segment].reshape(g, b, c, n_segments, self.segment)
+        segments = segments.transpose(2, 3).reshape(g, b * n_segments, c, self.segment)
+        features = self.cnn(segments).reshape(g, b, n_segments, -1)
+        y, _ = self.lstm(features)
+        return self.head(y[:, :, -1])
+
+
+GROUPED = {CNN1D: GroupedCNN1D, LSTMNet: GroupedLSTMNet, CNNLSTM: GroupedCNNLSTM}
+
+
+def group_models(models: Sequence[nn.Module], generators: Sequence[torch.Generator]) -> _GroupedModel:
+    """The grouped model of G ordinary models of one class (``GROUPED``); ``generators[g]``: member g's dropout."""
+    kinds = {type(m) for m in models}
+    if len(kinds) != 1 or next(iter(kinds)) not in GROUPED:
+        raise ValueError(f"group_models needs models of one of {[k.__name__ for k in GROUPED]}, got {kinds}")
+    if len(generators) != len(models):
+        raise ValueError(f"{len(generators)} dropout generators for {len(models)} models")
+    return GROUPED[next(iter(kinds))].from_models(models, generators)
