@@ -59,7 +59,7 @@ def rows(folder: Path) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
 
     def add(part: str, experiment: str, model: str, metric: str, ours: tuple, ref: Any, unit: str | None = None,
-            n: int | None = None) -> None:
+            n: int | None = None, note: str | None = None) -> None:
         body = parts[part] or {}
         config = body.get("config", {})
         profile = config.get("profile", "paper")
@@ -68,7 +68,7 @@ def rows(folder: Path) -> list[dict[str, Any]]:
         out.append(summary.row(NAME, experiment, model, metric, ours[0], ours[1], paper_value,
                                "paper" if profile == "paper" else "reduced", summary.device_text(body.get("device")),
                                walls.get(part), unit=unit, n=_test_size(parts[part], part) if n is None else n,
-                               seeds=seeds))
+                               note=note, seeds=seeds))
 
     models = (parts["classification"] or {}).get("models", {})
     for metric, values in paper.TABLE5.items():
@@ -85,8 +85,10 @@ def rows(folder: Path) -> list[dict[str, Any]]:
             (e["inference"]["median_ms"], None) if e else (None, None), paper.TABLE7["inference_ms"][m], "ms")
         add("efficiency", "table7_efficiency", m, "size_mb", (e["size_mb"], None) if e else (None, None),
             paper.TABLE7["size_mb"][m], "MB")
+        group = len((e or {}).get("trained_with_seeds") or [None])  # seeds trained together share one wall time
         add("efficiency", "table7_efficiency", m, "train_s",
-            (e["train_seconds"]["mean"], None) if e else (None, None), paper.TABLE7["training"][m], "s")
+            (e["train_seconds"]["mean"] / group, None) if e else (None, None), paper.TABLE7["training"][m], "s",
+            note=f"{group} seeds trained together: the group's wall time / {group}" if group > 1 else None)
     fractions = (parts["reduced"] or {}).get("fractions", {})
     for fraction, values in paper.TABLE8.items():
         models_f = fractions.get(str(fraction), {}).get("models", {})
