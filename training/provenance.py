@@ -2,7 +2,7 @@
 
 A piece runs ``python -m training.<study>``. :func:`code_hash` follows that package's imports (its ``__init__``, its
 ``__main__`` and every module they import, at any depth and wherever the ``import`` statement stands, inside a
-function too) through the repository's own packages (``training``, ``dtsim``, ``generators``, ``benchmarks``), and
+function too) through the repository's own packages (``training``, ``dtsim``), and
 hashes the syntax tree of each module found, without docstrings: an edit of a comment, a docstring or the layout
 changes nothing, an edit of the code a piece runs changes its key (``training.pieces.piece_key``), so ``make
 reproduce`` reruns exactly the pieces a code change touches. The study's contract module (``study.py``, read by
@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
-#: The repository's own top-level packages: imports of anything else (numpy, torch, the standard library) are
-#: versions, recorded by ``dtsim.storage.versions``, not code of ours.
-OWN_PACKAGES = ("training", "dtsim", "generators", "benchmarks")
+#: The repository's packages a study can import (training never imports the generators: tests/test_boundaries.py):
+#: imports of anything else (numpy, torch, the standard library) are versions, recorded by
+#: ``dtsim.storage.versions``, not code of ours.
+OWN_PACKAGES = ("training", "dtsim")
 
 
 def module_file(name: str, root: Path = REPO) -> Path | None:
