@@ -269,3 +269,27 @@ def test_the_tx60_study_names_the_generators_factors_and_one_piece_per_row_group
     assert {study.piece_of(r) for r in rows} == {p.name for p in study.STUDY.pieces}
     with_paper = {(r["experiment"], r["model"]) for r in rows if r["paper"] is not None}
     assert with_paper == {("window_split", "gru"), ("window_split", "lstm")}  # the paper's protocol only
+
+
+def test_the_tx60_gap_table_adds_up_to_the_difference_between_the_presets(tmp_path):
+    from training.gru_classifier import study
+
+    def write(label, accuracy, recall):
+        cfg = gc.Config(data="data/staubli_tx60" + (f"_{label}" if label else ""), model="gru", split="window")
+        path = tmp_path / gc.piece_name(cfg) / "metrics.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"metrics": {"accuracy": accuracy, "macro_recall": recall}}))
+
+    write("", 0.9, 0.8)
+    write("randomised", 0.6, 0.4)
+    assert study.gap_table(tmp_path / "nothing") == ""
+    partial = study.gap_table(tmp_path)
+    assert "| paths randomised alone | not run | not run |" in partial and "interaction" not in partial
+    for k, factor in enumerate(study.FACTORS):
+        write(f"paper_plus_{factor}", 0.9 - 0.01 * (k + 1), 0.8 - 0.02 * (k + 1))
+    table = study.gap_table(tmp_path)
+    deltas = [line.split("|")[2:4] for line in table.splitlines() if line.startswith("| ") and "Δ" not in line]
+    values = [[float(x.strip().strip("*")) for x in d] for d in deltas]
+    assert len(values) == len(study.FACTORS) + 2  # the factors, the interaction, the whole
+    assert np.allclose(np.sum(values[:-1], axis=0), values[-1]) and np.allclose(values[-1], [-0.3, -0.4])
+    assert np.allclose(values[0], [-0.01, -0.02])

@@ -99,10 +99,57 @@ def piece_of(r: dict[str, Any]) -> str:
     return "_".join(x for x in (NAME, label, r["model"], split, "all" if every else "") if x)
 
 
+#: The metrics of the gap table.
+GAP_METRICS = ("accuracy", "macro_recall")
+
+
+def gap_table(folder: Path) -> str:
+    """The GRU window split's gap between the paper preset and our randomised arm, factor by factor, in Markdown.
+
+    Each factor's row is its ``paper_plus_<factor>`` set's score minus the paper preset's (that factor alone
+    randomised); the interaction row is what the factors alone leave of the whole difference (randomised minus
+    paper), so the rows add up to it by construction. Means over each piece's seeds; "" until the paper preset's
+    and the randomised GRU window pieces have run.
+    """
+    def scores(label: str) -> dict | None:
+        m = read_json(folder / piece_name(Config(data=_data(label), model="gru", split="window")) / "metrics.json")
+        return None if m is None else m["metrics"]
+
+    paper, randomised = scores(""), scores("randomised")
+    if paper is None or randomised is None:
+        return ""
+    lines = ["| part of the gap (GRU, window split) | " + " | ".join(f"Δ {m}" for m in GAP_METRICS) + " |",
+             "|---|" + "---|" * len(GAP_METRICS)]
+    explained = dict.fromkeys(GAP_METRICS, 0.0)
+    for factor in FACTORS:
+        alone = scores(f"paper_plus_{factor}")
+        if alone is None:
+            lines.append(f"| {factor} randomised alone | " + " | ".join("not run" for _ in GAP_METRICS) + " |")
+            explained = None  # the interaction row needs every factor
+            continue
+        deltas = {m: alone[m] - paper[m] for m in GAP_METRICS}
+        if explained is not None:
+            explained = {m: explained[m] + deltas[m] for m in GAP_METRICS}
+        lines.append(f"| {factor} randomised alone | " + " | ".join(f"{deltas[m]:+.4f}" for m in GAP_METRICS) + " |")
+    total = {m: randomised[m] - paper[m] for m in GAP_METRICS}
+    if explained is not None:
+        lines.append("| interaction (the whole minus the factors alone) | "
+                     + " | ".join(f"{total[m] - explained[m]:+.4f}" for m in GAP_METRICS) + " |")
+    lines.append("| **randomised minus paper preset** | " + " | ".join(f"**{total[m]:+.4f}**" for m in GAP_METRICS)
+                 + " |")
+    head = (f"Paper preset: accuracy {paper['accuracy']:.4f}, macro recall {paper['macro_recall']:.4f}; "
+            f"randomised: {randomised['accuracy']:.4f}, {randomised['macro_recall']:.4f} (means over the seeds).")
+    return "\n".join([head, "", *lines])
+
+
 def report(folder: Path) -> Path:
-    """``<folder>/summary.md``, rewritten from the pieces' metrics files when there are any."""
+    """``<folder>/summary.md``, rewritten from the pieces' metrics files when there are any, with the gap table."""
     if any(folder.glob("*/metrics.json")) or any(folder.glob("*/*/metrics.json")):
-        write_summary(folder)
+        path = write_summary(folder)
+        gaps = gap_table(folder)
+        if gaps:
+            path.write_text(path.read_text() + "\n## The gap between the paper preset and the randomised arm\n\n"
+                            + gaps + "\n")
     return folder / "summary.md"
 
 
