@@ -178,9 +178,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.list:
+        width = max(len(p.name) for p in chosen)
         for p in chosen:
             current = piece_status(p, root, args.quick)[0]
-            print(f"{p.name:32s} {LIST_STATUS[current]}")
+            print(f"{p.name:{width}s} {LIST_STATUS[current]}")
         return 0
     if args.verify:
         problems = verify(root, args.data)
