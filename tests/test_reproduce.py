@@ -55,8 +55,12 @@ def test_second_call_runs_nothing_and_rewrites_the_same_report(tiny_datasets, tm
     rows = [r for r in json.loads(summary_json) if load_study(r["study"]).piece_of(r) == piece.name]
     assert rows and all(r["ours"] == metrics["metrics"][r["metric"]] and r["settings"] == "reduced"
                         and r["wall_s"] > 0 for r in rows)
-    # A changed config (here the patience) makes the piece stale: it would run again.
+    # A changed config (here the patience) makes the piece stale: it would run again, and --list says why.
     assert not studies.piece_status(_piece(data, ("--patience", "3")), root, False)[0]
+    assert studies.stale_reason(_piece(data, ("--patience", "3")), root, False) == \
+        "metrics.json: configuration changed"
+    assert studies.stale_reason(piece, root, False) == "up to date"
+    assert studies.stale_reason(piece, tmp_path / "elsewhere", False) == "metrics.json: no metrics yet"
     # Every piece row names the commit its metrics came from.
     assert f"`{metrics['versions']['git_commit'][:12]}`" in report.split(f"| {piece.name} |")[1].splitlines()[0]
 
@@ -104,8 +108,11 @@ def test_quick_never_writes_under_reports_and_unknown_pieces_exit_2(capsys):
     with pytest.raises(ValueError):
         studies.select("nope")
     assert studies.select("gru_classifier") == list(load_study("gru_classifier").pieces)
+    # An exact name selects that piece alone; a prefix every piece it begins.
     assert [p.name for p in studies.select("gru_classifier_gru_window,lstm_twin_sim")] == [
-        "gru_classifier_gru_window", "gru_classifier_gru_window_all", "lstm_twin_sim", "lstm_twin_sim_stall"]
+        "gru_classifier_gru_window", "lstm_twin_sim"]
+    assert [p.name for p in studies.select("lstm_twin_sim_stall,gru_classifier_randomised_gru")] == [
+        "lstm_twin_sim_stall", "gru_classifier_randomised_gru_run", "gru_classifier_randomised_gru_window"]
 
 
 def test_report_lists_datasets_but_not_hidden_copies(tmp_path):

@@ -40,7 +40,17 @@ from typing import Any
 
 from training import pieces as mechanism
 from training.report_md import write_report
-from training.studies import REPO, STUDIES, Piece, all_pieces, module_args, piece_status, read_json, select
+from training.studies import (
+    REPO,
+    STUDIES,
+    Piece,
+    all_pieces,
+    module_args,
+    piece_status,
+    read_json,
+    select,
+    stale_reason,
+)
 
 PUBLISHED = REPO / "reports"
 #: ``--list``'s word for a piece's state (``training.studies.piece_status``: None when its datasets are not here).
@@ -181,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         width = max(len(p.name) for p in chosen)
         for p in chosen:
             current = piece_status(p, root, args.quick)[0]
-            print(f"{p.name:{width}s} {LIST_STATUS[current]}")
+            reason = "" if current else f" ({stale_reason(p, root, args.quick)})"
+            print(f"{p.name:{width}s} {LIST_STATUS[current]}{reason}")
         return 0
     if args.verify:
         problems = verify(root, args.data)

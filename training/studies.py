@@ -126,7 +126,10 @@ def all_pieces() -> list[Piece]:
 
 
 def select(spec: str | None) -> list[Piece]:
-    """The pieces named, prefixed or studied by a comma-separated spec; every piece for None.
+    """The pieces a comma-separated spec names; every piece for None.
+
+    Each item is a piece's exact name (that piece alone), a study's name (all its pieces) or a prefix of piece names
+    ending before an ``_`` (``gru_classifier_randomised``: every piece of the randomised arm).
 
     Raises:
         ValueError: an item that matches no piece.
@@ -136,7 +139,8 @@ def select(spec: str | None) -> list[Piece]:
         return every
     chosen: list[Piece] = []
     for item in spec.split(","):
-        match = [p for p in every if p.name == item or p.name.startswith(item + "_") or p.study == item]
+        exact = [p for p in every if p.name == item]
+        match = exact or [p for p in every if p.name.startswith(item + "_") or p.study == item]
         if not match:
             raise ValueError(f"unknown piece {item!r} (choose from {', '.join(p.name for p in every)}, or a study: "
                              f"{', '.join(STUDIES)})")
@@ -183,6 +187,34 @@ def piece_status(piece: Piece, root: Path, quick: bool) -> tuple[bool | None, li
         stale = any(is_stale(path, key) for path, key in files if path.exists())
         return (False if stale or not found else None), found
     return bool(files) and all(is_current(path, key) for path, key in files), found
+
+
+def stale_reason(piece: Piece, root: Path, quick: bool) -> str:
+    """Why a piece would run (or that it need not): the first part of its key that differs from its metrics'.
+
+    One of "up to date", "no plan (always runs)", "datasets not here (key not checked)", "no metrics yet", or
+    "<file>: <what changed>" with what changed among the code, the configuration and the datasets by name.
+    """
+    files = planned(piece, root, quick)
+    if files is None:
+        return "no plan (always runs)"
+    for path, key in files:
+        stored = (read_json(path) or {}).get("piece") if path.exists() else None
+        if stored is None:
+            return f"{path.name}: no metrics yet"
+        if stored == key:
+            continue
+        changed = [part for part, field in (("code", "code_sha256"), ("configuration", "config_hash"))
+                   if stored.get(field) != key.get(field)]
+        wanted, had = key.get("manifest_sha256", {}), stored.get("manifest_sha256") or {}
+        changed += [f"dataset {name}" for name, sha in wanted.items() if sha is not None and had.get(name) != sha]
+        changed += [k for k in sorted(set(key) | set(stored)) if k not in ("code_sha256", "config_hash",
+                                                                           "manifest_sha256")
+                    and key.get(k) != stored.get(k)]
+        if changed:
+            return f"{path.name}: {', '.join(changed)} changed"
+        return "datasets not here (key not checked)"
+    return "up to date"
 
 
 def metrics_of(path: Path) -> Any:
