@@ -1,8 +1,10 @@
-"""Export a dataset to Parquet or CSV, one row per recorded step (layout in docs/export.md).
+"""Export a dataset to Parquet or CSV (one row per recorded step), Hugging Face or LeRobot (docs/export.md).
 
 Examples:
     python -m dtsim export data/staubli_tx60 --format parquet --out /tmp/tx60_parquet
     python -m dtsim export data/point_machine_b --format csv --out /tmp/pm_csv --overwrite
+    python -m dtsim export data/staubli_tx60 --format hf --out /tmp/tx60_hf            # dtsim.export_hf
+    python -m dtsim export data/staubli_tx60 --format lerobot --out /tmp/tx60_lerobot  # dtsim.export_lerobot
 
 The output folder holds ``steps.parquet`` (one row group per shard) or ``steps.csv``, and ``metadata.json`` (class
 table, channel table, config, versions). Columns: ``run_index``, ``step``, ``time``, one column per channel (named
@@ -11,7 +13,8 @@ channel's unit, description, source and group are field metadata and the tables 
 
 Memory holds one shard at a time: shards are read, converted and written one after the other. Everything is
 written into a temporary folder beside ``--out`` and renamed into place at the end, so a failed or refused export
-leaves nothing behind. pyarrow is imported by the functions that build or write tables, not by this module.
+leaves nothing behind. pyarrow is imported by the functions that build or write tables, not by this module; the
+``hf`` and ``lerobot`` formats need the optional ``datasets`` package (``dtsim[hf]``), imported only for them.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from dtsim.system import SPLITS
 if TYPE_CHECKING:
     import pyarrow as pa
 
-FORMATS = ("parquet", "csv")
+FORMATS = ("parquet", "csv", "hf", "lerobot")
 CODECS = ("zstd", "snappy", "gzip", "brotli", "lz4", "none")
 EXPORT_SCHEMA = "dtsim.export"
 EXPORT_VERSION = 1
@@ -225,55 +228,89 @@ def export(dataset: Path, out: Path, fmt: str = "parquet", overwrite: bool = Fal
     Args:
         dataset: dataset folder (with ``manifest.json``) or one shard file.
         out: output folder; must be absent or empty unless ``overwrite``.
-        fmt: ``parquet`` (``steps.parquet``, one row group per shard) or ``csv`` (``steps.csv``).
+        fmt: ``parquet`` (``steps.parquet``, one row group per shard), ``csv`` (``steps.csv``), ``hf`` (a
+            ``datasets.DatasetDict`` saved to disk, :mod:`dtsim.export_hf`) or ``lerobot`` (LeRobot's v3.0 layout,
+            :mod:`dtsim.export_lerobot`).
         overwrite: replace a non-empty ``out`` (only once the new export is complete).
-        progress: show a tqdm bar over shards on stderr.
-        compression: Parquet codec (``zstd``, ``snappy``, ``none`` ...).
+        progress: show a progress bar on stderr.
+        compression: Parquet codec (``zstd``, ``snappy``, ``none`` ...) of ``parquet``.
 
     Returns:
-        The metadata written to ``metadata.json`` plus ``n_rows``, ``seconds`` and ``rows_per_s``.
+        The metadata written to ``metadata.json`` plus ``n_rows`` (steps; runs for ``hf``), ``seconds`` and
+        ``rows_per_s``.
 
     Raises:
-        UsageError: unknown format, missing or unreadable dataset, unusable ``out``.
+        UsageError: unknown format, missing or unreadable dataset, unusable ``out``, ``datasets`` absent for
+            ``hf``/``lerobot``, a dataset the format cannot hold.
     """
-    from tqdm import tqdm
-
     if fmt not in FORMATS:
         raise UsageError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}")
     if compression not in CODECS:
         raise UsageError(f"--compression {compression!r} is not one of {', '.join(CODECS)}")
+    if fmt in ("hf", "lerobot"):
+        from dtsim.export_hf import import_datasets
+
+        import_datasets(fmt)
     out = Path(out)
     shards, manifest = dataset_shards(dataset)
     base = _check_out(out, overwrite)
     header = shard_header(shards[0])
     meta = export_metadata(header, manifest, dataset, fmt)
-    schema = arrow_schema(header, meta)
+    if fmt == "hf":
+        from dtsim.export_hf import hf_features
+
+        meta["columns"] = list(hf_features(header))
+    elif fmt == "lerobot":
+        from dtsim.export_lerobot import check_exportable, lerobot_features
+
+        check_exportable(header)
+        meta["columns"] = list(lerobot_features(header))
     started = time.perf_counter()
     tmp = base / f".{out.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial"
     tmp.mkdir()
     try:
-        writer = _writer(fmt, tmp / f"steps.{fmt}", schema, compression)
-        n_rows = 0
-        with writer, tqdm(shards, desc=f"export {fmt}", unit="shard", disable=not progress, file=sys.stderr) as bar:
-            for shard in bar:
-                table = shard_table(shard, header, schema)
-                _write(writer, fmt, table)
-                n_rows += table.num_rows
-                bar.set_postfix(rows=n_rows)
+        if fmt == "hf":
+            from dtsim.export_hf import export_hf
+
+            counts = export_hf(shards, header, meta, tmp, base, progress)
+        elif fmt == "lerobot":
+            from dtsim.export_lerobot import export_lerobot
+
+            counts = export_lerobot(shards, header, tmp, progress)
+        else:
+            counts = {"n_rows": _export_table(shards, header, arrow_schema(header, meta), fmt, tmp, progress,
+                                              compression)}
         seconds = time.perf_counter() - started
-        meta.update(n_rows=n_rows, n_shards=len(shards))
+        meta.update(counts, n_shards=len(shards))
         (tmp / "metadata.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
         _publish(tmp, out)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-    return {**meta, "seconds": seconds, "rows_per_s": n_rows / max(seconds, 1e-9)}
+    return {**meta, "seconds": seconds, "rows_per_s": meta["n_rows"] / max(seconds, 1e-9)}
+
+
+def _export_table(shards: list[Path], header: dict[str, Any], schema: pa.Schema, fmt: str, tmp: Path,
+                  progress: bool, compression: str) -> int:
+    """Write ``steps.parquet`` or ``steps.csv`` into ``tmp``, one shard at a time; returns the number of rows."""
+    from tqdm import tqdm
+
+    writer = _writer(fmt, tmp / f"steps.{fmt}", schema, compression)
+    n_rows = 0
+    with writer, tqdm(shards, desc=f"export {fmt}", unit="shard", disable=not progress, file=sys.stderr) as bar:
+        for shard in bar:
+            table = shard_table(shard, header, schema)
+            _write(writer, fmt, table)
+            n_rows += table.num_rows
+            bar.set_postfix(rows=n_rows)
+    return n_rows
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``export`` subcommand's arguments."""
     parser.add_argument("dataset", type=Path, help="dataset folder (with manifest.json) or one shard file")
-    parser.add_argument("--format", default="parquet", help="parquet (default) or csv")
+    parser.add_argument("--format", default="parquet",
+                        help="parquet (default), csv, hf (datasets.DatasetDict) or lerobot (LeRobot v3.0)")
     parser.add_argument("--out", type=Path, required=True, help="output folder (absent or empty)")
     parser.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     parser.add_argument("--compression", default="zstd", help="Parquet codec: zstd (default), snappy, gzip, none")
@@ -284,6 +321,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``python -m dtsim export``; returns the exit code (UsageError propagates: the CLI makes it exit 2)."""
     result = export(args.dataset, args.out, fmt=args.format, overwrite=args.overwrite,
                     progress=not args.no_progress, compression=args.compression)
-    print(f"wrote {result['n_rows']} rows of {result['n_shards']} shards to {args.out} in {result['seconds']:.1f} s "
+    rows = "runs" if args.format == "hf" else "rows"
+    print(f"wrote {result['n_rows']} {rows} of {result['n_shards']} shards to {args.out} in {result['seconds']:.1f} s "
           f"({result['rows_per_s']:,.0f} rows/s)")
     return 0
