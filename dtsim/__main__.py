@@ -5,6 +5,7 @@ Examples:
     python -m dtsim validate data/staubli_tx60/shard_00000.h5
     python -m dtsim info data/staubli_tx60
     python -m dtsim export data/staubli_tx60 --format parquet --out /tmp/tx60    # one row per step (docs/export.md)
+    python -m dtsim export data/staubli_tx60 --format hf --out /tmp/tx60_hf      # or --format lerobot
     python -m dtsim plot data/staubli_tx60 --run 42 --out run42.png             # every channel, fault shaded
     python -m dtsim render data/staubli_tx60 --run 42 --out run42.mp4           # replay the run through its model
 
@@ -25,7 +26,7 @@ from pathlib import Path
 #: Commands whose code lives in their own module, imported only when that command is chosen: name -> (module, help).
 #: Each module provides ``add_arguments(parser)`` and ``run(args) -> int``.
 LAZY_COMMANDS = {
-    "export": ("dtsim.export", "write every step of a dataset as Parquet or CSV (one row per step)"),
+    "export": ("dtsim.export", "write a dataset as Parquet or CSV (one row per step), HF datasets or LeRobot"),
     "plot": ("dtsim.plot", "plot every channel of one run against time, fault intervals shaded"),
     "render": ("dtsim.render", "replay one run through its stored model into an MP4 or GIF"),
 }
