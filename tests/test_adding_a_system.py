@@ -136,7 +136,8 @@ def test_the_guide_study_is_reported_with_no_edit_to_the_report_code(guide_study
     study = studies.load_study(name)
     assert studies.check_study(name, study) == []
     assert reproduce.main(["--list", "--root", str(root), "--pieces", name]) == 0
-    assert capsys.readouterr().out.split() == [f"{name}_nearest_mean", "to", "run"]
+    assert capsys.readouterr().out.split() == [f"{name}_nearest_mean", "to", "run", "(metrics.json:", "no",
+                                               "metrics", "yet)"]
     (piece,) = study.pieces
     main = importlib.import_module(f"training.{name}.__main__").main
     assert main([*studies.module_args(piece, root, False), "--resume"]) == 0
