@@ -73,6 +73,21 @@ def test_resume_refuses_another_config(tiny_datasets):
         generate(REGISTRY, SYSTEM, other, tiny_datasets[SYSTEM].parent, root_seed=7, resume=True, progress=False)
 
 
+def test_resuming_a_finished_dataset_keeps_its_manifest_byte_for_byte(tmp_path, monkeypatch):
+    """A resume that makes nothing keeps the manifest (and its sha256, which keys the study pieces) as it was."""
+    from dtsim.generation import dataset as generation
+
+    out = generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, progress=False)
+    before = (out / "manifest.json").read_bytes()
+    collect = generation.versions.collect
+    monkeypatch.setattr(generation.versions, "collect", lambda: {**collect(), "git_commit": "another commit"})
+    generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, resume=True, progress=False)
+    assert (out / "manifest.json").read_bytes() == before
+    (out / "shard_00000.h5").unlink()  # a resume that makes a shard records the generation that made it
+    generate(REGISTRY, SYSTEM, TINY, tmp_path, root_seed=7, resume=True, progress=False)
+    assert json.loads((out / "manifest.json").read_text())["versions"]["git_commit"] == "another commit"
+
+
 def _manifest_shards(folder: Path) -> int:
     try:
         return len(json.loads((folder / "manifest.json").read_text())["shards"])

@@ -375,12 +375,15 @@ def _generate_locked(module: str, system_name: str, config: Any, out_dir: Path, 
         state["fresh"] = state["fresh"] or overwrite
         disk.remove_partials(out_dir)  # left by an earlier, interrupted generation (we hold the lock: no live writer)
         todo = [t for t in tasks if t.shard_index not in entries]
-        parallel = Parallel(n_jobs=n_jobs or min(workers, max(1, len(todo))), backend=backend,
-                            return_as="generator_unordered", batch_size=batch_size)
-        _run_shards(parallel, todo, out_dir, base, entries, firsts, progress, check_shared=scheduler is not None)
+        finished = resume and not todo and disk.is_complete_with(out_dir, entries)  # its manifest stays as it is
+        if not finished:
+            parallel = Parallel(n_jobs=n_jobs or min(workers, max(1, len(todo))), backend=backend,
+                                return_as="generator_unordered", batch_size=batch_size)
+            _run_shards(parallel, todo, out_dir, base, entries, firsts, progress, check_shared=scheduler is not None)
     disk.remove_partials(out_dir)  # a worker killed mid-write leaves its partial file; its shard was made again
     disk.check_unstable(out_dir, entries, firsts, allow_unstable)
-    disk.write_manifest(out_dir, base, entries, complete=True)
+    if not finished:
+        disk.write_manifest(out_dir, base, entries, complete=True)
     problems = validate_dataset(out_dir)
     if problems:
         raise ValidationError(f"generated dataset failed validation: {problems[0]} ({len(problems)} problems)")

@@ -44,6 +44,17 @@ def write_manifest(out_dir: Path, base: dict[str, Any], entries: dict[int, dict]
         raise machine_error(exc, mf.MANIFEST) from None
 
 
+def is_complete_with(out_dir: Path, entries: dict[int, dict]) -> bool:
+    """Whether the folder's manifest is complete and lists exactly ``entries``: a resume with nothing to make.
+
+    Such a manifest is kept as it is (the versions and commit of the generation that made the data), so resuming a
+    finished dataset changes no byte of it and its sha256, which keys every study piece that read it, stays.
+    """
+    manifest = _manifest_or_none(out_dir)
+    return manifest is not None and manifest.get("complete") is True and (
+        manifest.get("shards") == [entries[k] for k in sorted(entries)])
+
+
 def _manifest_or_none(out_dir: Path) -> dict[str, Any] | None:
     """The folder's manifest if it reads and has a valid schema, else None (missing or damaged)."""
     try:
