@@ -1,4 +1,4 @@
-"""The ArmPi heat-swing check (issue 28): minute means and swings, changes after the start, the heat a one-node
+"""The ArmPi heat-swing check: minute means and swings, changes after the start, the heat a one-node
 sensor's readings imply, lead correlation, and the command line on the tiny simulated preset."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """How close are the simulated ArmPi FPV's readings to the real robot's? Statistics and a classifier two-sample test.
 
-Issue 28's fidelity report, simulated against real, for each of the 18 bus channels (position, voltage and
+The fidelity report, simulated against real, for each of the 18 bus channels (position, voltage and
 temperature of servos 1..6):
 
 - **Statistics** of the simulated normal sessions (every step of class 0: the train and valid sessions of
@@ -51,28 +51,34 @@ from pathlib import Path
 
 import numpy as np
 from scipy.signal import welch
-from threadpoolctl import threadpool_limits
 
 from dtsim.errors import UsageError
 from generators.armpi_fpv.kinematics import SERVO_IDS
+from generators.armpi_fpv.lab.two_sample import (
+    CHANNELS,
+    DT_S,
+    FAMILIES,
+    FEATURES,
+    WINDOW_S,
+    acf1,
+    c2st,
+    feature_aucs,
+    steps,
+    window_features,
+)
 
-FAMILIES = ("position", "voltage", "temperature")
-CHANNELS = tuple(f"{f}_{k}" for f in FAMILIES for k in SERVO_IDS)
 UNITS = {"position": "units", "voltage": "mV", "temperature": "degC"}
-DT_S = 0.1
 MIN_RUN_S = 30.0
-WINDOW_S = 60.0
 CHANGE_LAGS_S = (1.0, 10.0, 60.0)
 ACF_SCALES_S = (0.1, 1.0, 10.0)
 QUANTILES = (0.5, 0.9, 0.95, 0.99)
 BANDS_HZ = ((1 / 60, 0.05), (0.05, 0.15), (0.15, 0.5), (0.5, 1.5), (1.5, 5.0))
-#: sim / real within this band passes (issue 28's "within x1.5").
+#: sim / real within this band passes (within a factor 1.5 either way).
 RATIO_BAND = (0.67, 1.5)
 #: The C2ST's target on the 18 channels and per family.
 AUC_TARGET = 0.70
 #: |value| at or below which a statistic counts as 0 (autocorrelations: no correlation; the others: exactly 0).
 ZERO = {"acf": 0.05}
-FEATURES = ("mean", "sd", "range", "change", "abs_change_1s", "acf_changes_0.1s")
 #: Statistics reported beside the tested ones, not tested.
 CONTEXT = ("mean", "range_whole")
 
@@ -159,10 +165,6 @@ def load_real(path: Path, min_run_s: float = MIN_RUN_S) -> tuple[Source, list[di
     return Source("real", runs, names, activities), cuts
 
 
-def _steps(seconds: float) -> int:
-    return int(round(seconds / DT_S))
-
-
 def _pieces(runs: list[np.ndarray], length: int) -> list[np.ndarray]:
     """Non-overlapping pieces of ``length`` samples of every run (a run no longer than that: whole)."""
     out = []
@@ -171,23 +173,9 @@ def _pieces(runs: list[np.ndarray], length: int) -> list[np.ndarray]:
     return out
 
 
-def _acf1(d: list[np.ndarray]) -> np.ndarray:
-    """(c,) lag-1 autocorrelation of the pooled consecutive pairs of every run's series in ``d`` (0 where flat).
-
-    NaN where no series has two values.
-    """
-    if not any(x.shape[0] > 1 for x in d):
-        return np.full(d[0].shape[1], np.nan)
-    a = np.concatenate([x[:-1] for x in d if x.shape[0] > 1])
-    b = np.concatenate([x[1:] for x in d if x.shape[0] > 1])
-    a, b = a - a.mean(axis=0), b - b.mean(axis=0)
-    den = np.sqrt((a ** 2).sum(axis=0) * (b ** 2).sum(axis=0))
-    return np.divide((a * b).sum(axis=0), den, out=np.zeros(a.shape[1]), where=den > 0)
-
-
 def band_powers(runs: list[np.ndarray], window_s: float = WINDOW_S) -> np.ndarray:
     """(bands, c): power in each band of :data:`BANDS_HZ` (units^2), Welch over every window of every run."""
-    n = _steps(window_s)
+    n = steps(window_s)
     total, weight = 0.0, 0
     for x in runs:
         if x.shape[0] < n:
@@ -225,14 +213,14 @@ def statistics(runs: list[np.ndarray], lengths: list[int] | None = None, window_
            "sd": np.mean([np.mean([x.std(axis=0) for x in g], axis=0) for g in pieces], axis=0),
            "range_whole": np.mean([np.ptp(x, axis=0) for x in runs], axis=0)}
     for lag_s in CHANGE_LAGS_S:
-        lag = _steps(lag_s)
+        lag = steps(lag_s)
         d = [np.abs(x[lag:] - x[:-lag]) for x in runs if x.shape[0] > lag]
         d = np.concatenate(d) if d else np.full((1, every.shape[1]), np.nan)  # no run that long: not measured
         for q in QUANTILES:
             out[f"abs_change_{lag_s:g}s_q{round(q * 100)}"] = np.quantile(d, q, axis=0)
         out[f"abs_change_{lag_s:g}s_mean"] = d.mean(axis=0)
     for scale_s in ACF_SCALES_S:
-        out[f"acf_changes_{scale_s:g}s"] = _acf1([np.diff(x[::_steps(scale_s)], axis=0) for x in runs])
+        out[f"acf_changes_{scale_s:g}s"] = acf1([np.diff(x[::steps(scale_s)], axis=0) for x in runs])
     for (lo, hi), p in zip(BANDS_HZ, band_powers(runs, window_s), strict=True):
         out[_band_name(lo, hi)] = p
     return out
@@ -270,57 +258,6 @@ def _round(v: float) -> float | str:
     return str(v) if not np.isfinite(v) else float(f"{v:.4g}")
 
 
-def window_features(runs: list[np.ndarray], window_s: float = WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
-    """Non-overlapping windows of every run -> ((windows, c, len(FEATURES)) features, (windows,) run position)."""
-    n = _steps(window_s)
-    lag = min(_steps(1.0), n - 1)
-    feats, group = [], []
-    for g, x in enumerate(runs):
-        for start in range(0, x.shape[0] - n + 1, n):
-            w = x[start:start + n]
-            d = np.diff(w, axis=0)
-            feats.append(np.stack([w.mean(axis=0), w.std(axis=0), np.ptp(w, axis=0), w[-1] - w[0],
-                                   np.abs(w[lag:] - w[:-lag]).mean(axis=0), _acf1([d])], axis=1))
-            group.append(g)
-    if not feats:
-        return np.zeros((0, runs[0].shape[1] if runs else len(CHANNELS), len(FEATURES))), np.zeros(0, dtype=int)
-    return np.array(feats), np.array(group, dtype=int)
-
-
-def c2st(sim: list[np.ndarray], real: list[np.ndarray], columns: list[int], seed: int = 0, folds: int = 5,
-         window_s: float = WINDOW_S) -> dict:
-    """The classifier two-sample test on the channels ``columns``: ROC AUC by run-grouped, stratified K-fold.
-
-    Returns:
-        ``auc_mean``, ``auc_sd`` (over the folds), ``auc_folds``, ``auc_pooled`` (all out-of-fold scores),
-        ``windows_sim``, ``windows_real``, ``groups_sim``, ``groups_real``, ``folds``.
-    """
-    from sklearn.ensemble import HistGradientBoostingClassifier
-    from sklearn.metrics import roc_auc_score
-    from sklearn.model_selection import StratifiedGroupKFold
-
-    fs, gs = window_features(sim, window_s)
-    fr, gr = window_features(real, window_s)
-    if min(len(set(gs)), len(set(gr))) < folds:
-        raise UsageError(f"the C2ST needs {folds} runs with a {window_s:g} s window on each side; found "
-                         f"{len(set(gs))} simulated and {len(set(gr))} real")
-    x = np.concatenate([fs[:, columns], fr[:, columns]]).reshape(len(fs) + len(fr), -1)
-    y = np.r_[np.zeros(len(fs), int), np.ones(len(fr), int)]
-    groups = np.r_[gs, gr + gs.max() + 1]
-    score = np.zeros(len(y))
-    aucs = []
-    with threadpool_limits(1):
-        for train, test in StratifiedGroupKFold(folds, shuffle=True, random_state=seed).split(x, y, groups):
-            model = HistGradientBoostingClassifier(early_stopping=False, random_state=seed).fit(x[train], y[train])
-            score[test] = model.predict_proba(x[test])[:, 1]
-            if len(set(y[test])) == 2:
-                aucs.append(roc_auc_score(y[test], score[test]))
-    return {"auc_mean": round(float(np.mean(aucs)), 3), "auc_sd": round(float(np.std(aucs)), 3),
-            "auc_folds": [round(float(a), 3) for a in aucs], "auc_pooled": round(float(roc_auc_score(y, score)), 3),
-            "windows_sim": int(len(fs)), "windows_real": int(len(fr)), "groups_sim": len(set(gs)),
-            "groups_real": len(set(gr)), "folds": folds}
-
-
 def comparison(sim: Source, real_runs: list[np.ndarray], window_s: float = WINDOW_S) -> dict:
     """Every statistic of both sides (the simulation cut to ``real_runs``' lengths), compared, and pass counts."""
     lengths = [x.shape[0] for x in real_runs]
@@ -330,20 +267,6 @@ def comparison(sim: Source, real_runs: list[np.ndarray], window_s: float = WINDO
     families = {f: {"passed": sum(counts[f"{f}_{k}"]["passed"] for k in SERVO_IDS),
                     "of": len(tested) * len(SERVO_IDS)} for f in FAMILIES}
     return {"statistics": table, "passed": counts, "passed_per_family": families}
-
-
-def feature_aucs(sim: list[np.ndarray], real: list[np.ndarray], window_s: float = WINDOW_S) -> dict:
-    """``"<channel> <feature>"`` -> the ROC AUC of that window feature alone as the score (> 0.5: larger if real).
-
-    Nothing is fitted: a diagnostic of what tells the windows apart, beside the cross-validated C2ST.
-    """
-    from sklearn.metrics import roc_auc_score
-
-    fs, fr = window_features(sim, window_s)[0], window_features(real, window_s)[0]
-    y = np.r_[np.zeros(len(fs)), np.ones(len(fr))]
-    both = np.concatenate([fs, fr])
-    return {f"{ch} {feat}": round(float(roc_auc_score(y, both[:, j, i])), 3)
-            for j, ch in enumerate(CHANNELS) for i, feat in enumerate(FEATURES)}
 
 
 def report(sim: Source, real: Source, seed: int = 0, folds: int = 5, window_s: float = WINDOW_S) -> dict:
@@ -431,7 +354,7 @@ def figure(rep: dict, sim: Source, real: Source, path: Path) -> None:
 
     from dtsim.plot import save
 
-    lag = _steps(rep["window_s"])
+    lag = steps(rep["window_s"])
     fig = plt.figure(figsize=(15, 9))
     grid = fig.add_gridspec(2, 6, height_ratios=(1, 1.6))
     for k in SERVO_IDS:

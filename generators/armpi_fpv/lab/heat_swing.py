@@ -1,6 +1,6 @@
 """Why do the simulated temperatures move slower than the real ones? The heat's minute-scale swings, sim against real.
 
-Issue 28's fidelity report (:mod:`.fidelity`) finds the simulated temperatures changing 0.12-0.45 as much as the
+The fidelity report (:mod:`.fidelity`) finds the simulated temperatures changing 0.12-0.45 as much as the
 real ones over 10 and 60 s. The simulated sensor node is the calibrated one of :mod:`..servo_model` (one node, time
 constant R C = 77 s), so its temperature can only move as fast as its heat input swings on that time scale. This
 check splits the gap into its two factors, each measured on the same grid (0.1 s) and the same statistics:
